@@ -3,8 +3,9 @@
 //! cores). `cito bench` prints the same figures for 1 and 2 threads at N = 1e5,
 //! K = 1000; these benches use a smaller N so that criterion can take many samples.
 
-use cito::engine::{RunConfig, SamplerKind, Silent};
+use cito::engine::{RunConfig, Silent};
 use cito::model::{LoadOptions, Model, ModelVisitor, Scenario};
+use cito_engine::registry::{CLOSED_LOOP, FREE, WEIGHTED};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use std::hint::black_box;
 use std::path::Path;
@@ -42,12 +43,12 @@ fn samplers(c: &mut Criterion) {
     group.throughput(Throughput::Elements(PATHS * STEPS as u64));
     group.sample_size(10);
     for (sampler, file) in [
-        (SamplerKind::Free, "paper-free.toml"),
-        (SamplerKind::Weighted, "paper-quadratic-target.toml"),
-        (SamplerKind::ClosedLoop, "paper-quadratic-target.toml"),
+        (FREE, "paper-free.toml"),
+        (WEIGHTED, "paper-quadratic-target.toml"),
+        (CLOSED_LOOP, "paper-quadratic-target.toml"),
     ] {
         let s = scenario(file);
-        let name = format!("{}/{}", sampler.name(), file.trim_end_matches(".toml"));
+        let name = format!("{}/{}", sampler.name, file.trim_end_matches(".toml"));
         group.bench_function(name, |b| {
             b.iter(|| black_box(s.visit(Run(RunConfig::new(sampler, PATHS, 1)))));
         });

@@ -3,9 +3,11 @@
 //! each has a twin on a deliberately wrong model that must be rejected.
 
 mod common;
-use cito::engine::{RunConfig, RunOutput, SamplerKind, Silent};
+use cito::engine::{RunConfig, RunOutput, Silent};
 use cito::model::{Model, ModelVisitor, Scenario};
 use cito::moments::{StepMoments, UpdateForm, trajectory};
+use cito_engine::SamplerInfo;
+use cito_engine::registry::{CLOSED_LOOP, FREE, WEIGHTED};
 use statrs::distribution::{ContinuousCDF, Normal, StudentsT};
 
 struct Both(RunConfig);
@@ -46,19 +48,18 @@ fn perturbed(name: &str, steps: usize, from: &str, to: &str) -> Scenario {
 
 /// The reference moments of step k for a sampler: the state moments (free: the
 /// prediction; weighted: the update) or the closed-loop ones.
-fn reference(r: &StepMoments, sampler: SamplerKind) -> (Vec<f64>, Vec<f64>) {
+fn reference(r: &StepMoments, sampler: &'static SamplerInfo) -> (Vec<f64>, Vec<f64>) {
     let to_vec = |c: &faer::Mat<f64>| {
         (0..2)
             .flat_map(|i| (0..2).map(move |j| (i, j)))
             .map(|(i, j)| c[(i, j)])
             .collect()
     };
-    match sampler {
-        SamplerKind::ClosedLoop => {
-            let c = r.closed_loop.as_ref().unwrap();
-            (c.mean.clone(), to_vec(&c.cov))
-        }
-        _ => (r.state.mean.clone(), to_vec(&r.state.cov)),
+    if sampler.reference == cito_engine::Reference::ClosedLoop {
+        let c = r.closed_loop.as_ref().unwrap();
+        (c.mean.clone(), to_vec(&c.cov))
+    } else {
+        (r.state.mean.clone(), to_vec(&r.state.cov))
     }
 }
 
@@ -67,7 +68,7 @@ fn reference(r: &StepMoments, sampler: SamplerKind) -> (Vec<f64>, Vec<f64>) {
 fn worst_iid_z(
     run: &RunOutput,
     refs: &[StepMoments],
-    sampler: SamplerKind,
+    sampler: &'static SamplerInfo,
     n: f64,
     every: usize,
 ) -> (f64, usize) {
@@ -96,7 +97,7 @@ fn bonferroni_z(alpha: f64, tests: usize) -> f64 {
     Normal::standard().inverse_cdf(1.0 - alpha / (2.0 * tests as f64))
 }
 
-fn cfg(sampler: SamplerKind, paths: u64, seed: u64) -> RunConfig {
+fn cfg(sampler: &'static SamplerInfo, paths: u64, seed: u64) -> RunConfig {
     RunConfig::new(sampler, paths, seed)
 }
 
@@ -107,8 +108,8 @@ fn cfg(sampler: SamplerKind, paths: u64, seed: u64) -> RunConfig {
 #[test]
 fn free_sampler_matches_the_prediction_equations() {
     let s = common::load("linear-free.toml", Some(200));
-    let (run, refs) = s.visit(Both(cfg(SamplerKind::Free, 20_000, 11)));
-    let (z, tests) = worst_iid_z(&run, &refs, SamplerKind::Free, 20_000.0, 10);
+    let (run, refs) = s.visit(Both(cfg(FREE, 20_000, 11)));
+    let (z, tests) = worst_iid_z(&run, &refs, FREE, 20_000.0, 10);
     let crit = bonferroni_z(1e-3, tests);
     assert!(z < crit, "free: worst |z| = {z:.2} ≥ {crit:.2}");
 
@@ -118,8 +119,8 @@ fn free_sampler_matches_the_prediction_equations() {
         "q = [[0.01, 0.002], [0.002, 0.02]]",
         "q = [[0.013, 0.0026], [0.0026, 0.026]]",
     );
-    let run_wrong = wrong.visit(Both(cfg(SamplerKind::Free, 20_000, 11))).0;
-    let (z_wrong, _) = worst_iid_z(&run_wrong, &refs, SamplerKind::Free, 20_000.0, 10);
+    let run_wrong = wrong.visit(Both(cfg(FREE, 20_000, 11))).0;
+    let (z_wrong, _) = worst_iid_z(&run_wrong, &refs, FREE, 20_000.0, 10);
     assert!(
         z_wrong > crit,
         "a 30 % larger Q went undetected: worst |z| = {z_wrong:.2}"
@@ -133,8 +134,8 @@ fn free_sampler_matches_the_prediction_equations() {
 #[test]
 fn closed_loop_sampler_matches_the_closed_loop_equations() {
     let s = common::load("linear-target.toml", Some(100));
-    let (run, refs) = s.visit(Both(cfg(SamplerKind::ClosedLoop, 20_000, 12)));
-    let (z, tests) = worst_iid_z(&run, &refs, SamplerKind::ClosedLoop, 20_000.0, 10);
+    let (run, refs) = s.visit(Both(cfg(CLOSED_LOOP, 20_000, 12)));
+    let (z, tests) = worst_iid_z(&run, &refs, CLOSED_LOOP, 20_000.0, 10);
     let crit = bonferroni_z(1e-3, tests);
     assert!(z < crit, "closed-loop: worst |z| = {z:.2} ≥ {crit:.2}");
     // The control inputs exist from step 1 on and their mean follows u(m_k).
@@ -152,10 +153,8 @@ fn closed_loop_sampler_matches_the_closed_loop_equations() {
         "q = [[0.01, 0.002], [0.002, 0.02]]",
         "q = [[0.013, 0.0026], [0.0026, 0.026]]",
     );
-    let run_wrong = wrong
-        .visit(Both(cfg(SamplerKind::ClosedLoop, 20_000, 12)))
-        .0;
-    let (z_wrong, _) = worst_iid_z(&run_wrong, &refs, SamplerKind::ClosedLoop, 20_000.0, 10);
+    let run_wrong = wrong.visit(Both(cfg(CLOSED_LOOP, 20_000, 12))).0;
+    let (z_wrong, _) = worst_iid_z(&run_wrong, &refs, CLOSED_LOOP, 20_000.0, 10);
     assert!(
         z_wrong > crit,
         "a 30 % larger Q went undetected: worst |z| = {z_wrong:.2}"
@@ -167,7 +166,7 @@ fn closed_loop_sampler_matches_the_closed_loop_equations() {
 /// so the spread between replicates, not the iid formula, gives the standard error.
 fn weighted_replicates(s: &Scenario) -> Vec<RunOutput> {
     (100..110)
-        .map(|seed| s.visit(Both(cfg(SamplerKind::Weighted, 4_000, seed))).0)
+        .map(|seed| s.visit(Both(cfg(WEIGHTED, 4_000, seed))).0)
         .collect()
 }
 
@@ -184,7 +183,7 @@ fn worst_replicate_t(runs: &[RunOutput], refs: &[StepMoments], checked: &[usize]
     let mut worst = 0.0f64;
     let mut tests = 0;
     for &k in checked {
-        let (mu, sig) = reference(&refs[k], SamplerKind::Weighted);
+        let (mu, sig) = reference(&refs[k], WEIGHTED);
         for c in 0..2 {
             let means: Vec<f64> = runs
                 .iter()
@@ -257,10 +256,10 @@ fn every_resampler_runs_and_agrees() {
     use cito::engine::RunConfig;
     let s = common::load("linear-target.toml", Some(30));
     let refs = s.visit(Reference);
-    let (mu, sig) = reference(&refs[30], SamplerKind::Weighted);
+    let (mu, sig) = reference(&refs[30], WEIGHTED);
     let mut means = Vec::new();
     for scheme in ["systematic", "stratified", "multinomial", "residual"] {
-        let mut c = RunConfig::new(SamplerKind::Weighted, 20_000, 5);
+        let mut c = RunConfig::new(WEIGHTED, 20_000, 5);
         c.resampler = scheme.parse().unwrap();
         c.resample_threshold = 1.0;
         let run = s.visit(Both(c)).0;

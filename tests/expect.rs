@@ -4,13 +4,14 @@
 //! on a deliberately wrong model that must be rejected.
 
 mod common;
-use cito::engine::{Estimate, ExpectConfig, RunConfig, SamplerKind};
+use cito::engine::{Estimate, ExpectConfig, RunConfig};
 use cito::model::terminal::Terminal;
 use cito::model::{Model, ModelVisitor, Scenario};
 use cito::moments::{
     BackwardFunction, Gaussian, StepMoments, UpdateForm, backward_trajectory,
     backward_trajectory_with, predict, trajectory,
 };
+use cito_engine::registry::WEIGHTED;
 use statrs::distribution::{ContinuousCDF, Normal, StudentsT};
 
 const NAMES: [&str; 2] = ["x1", "x2"];
@@ -83,7 +84,7 @@ struct WeightedMean<'a>(&'a Terminal, u64, u64);
 impl ModelVisitor for WeightedMean<'_> {
     type Output = f64;
     fn visit<M: Model>(self, model: &M) -> Self::Output {
-        let cfg = RunConfig::new(SamplerKind::Weighted, self.1, self.2);
+        let cfg = RunConfig::new(WEIGHTED, self.1, self.2);
         cito::engine::weighted_terminal_mean(model, &cfg, self.0)
             .unwrap()
             .0

@@ -87,7 +87,7 @@ fn ekf_update_equals_textbook_ekf() {
     let spec = &s.spec;
     let dt = spec.dt;
     let drift = LimitCycle::paper();
-    let h = RangeBearing::new(2, [-3.0, 0.0]);
+    let h = RangeBearing::new(2, [-3.0, 0.0]).unwrap();
     let r = Mat::from_fn(2, 2, |i, j| [0.0025, 0.0, 0.0, 0.0001][i * 2 + j] / dt);
     let q = Mat::from_fn(2, 2, |i, j| spec.q[i * 2 + j] * dt);
     let obs = cito::io::read_numeric_columns(

@@ -8,7 +8,9 @@
 //! machine's speed changes between rounds.
 
 use anyhow::Result;
-use cito_engine::{RunConfig, SamplerKind, Silent};
+use cito_engine::SamplerInfo;
+use cito_engine::registry::{CLOSED_LOOP, FREE, WEIGHTED};
+use cito_engine::{RunConfig, Silent};
 use cito_model::{LoadOptions, Scenario};
 use std::path::Path;
 use std::process::ExitCode;
@@ -33,23 +35,23 @@ pub(crate) struct BenchArgs {
     #[arg(long, default_value_t = 4096)]
     block: usize,
     /// Only this sampler.
-    #[arg(long)]
-    sampler: Option<SamplerKind>,
+    #[arg(long, value_parser = cito_engine::registry::parse)]
+    sampler: Option<&'static SamplerInfo>,
 }
 
-const CASES: [(SamplerKind, &str, &str); 3] = [
+const CASES: [(&SamplerInfo, &str, &str); 3] = [
     (
-        SamplerKind::Free,
+        FREE,
         "paper-free",
         include_str!("../../../data/scenarios/paper-free.toml"),
     ),
     (
-        SamplerKind::Weighted,
+        WEIGHTED,
         "paper-quadratic-target",
         include_str!("../../../data/scenarios/paper-quadratic-target.toml"),
     ),
     (
-        SamplerKind::ClosedLoop,
+        CLOSED_LOOP,
         "paper-quadratic-target",
         include_str!("../../../data/scenarios/paper-quadratic-target.toml"),
     ),
@@ -106,7 +108,7 @@ pub(crate) fn run(args: &BenchArgs) -> Result<ExitCode> {
             let ratios = walls[0].iter().zip(&walls[t]).map(|(b, w)| b / w).collect();
             println!(
                 "{:<12} {:<24} {:>7} {:>10.3} {:>16.3e} {:>7.2}x",
-                sampler.name(),
+                sampler.name,
                 name,
                 threads,
                 wall,

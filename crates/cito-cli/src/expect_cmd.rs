@@ -4,13 +4,16 @@
 //! with `--identity`, both sides of `∫ C_N P_N = ∫ C_0 P_0`.
 
 use anyhow::{Context, Result, bail};
-use cito_engine::{ExpectConfig, RunConfig, SamplerKind};
-use cito_io::Table;
+use cito_engine::registry::WEIGHTED;
+use cito_engine::{ExpectConfig, RunConfig};
+use cito_io::ColumnData as D;
+use cito_io::ReadTable;
+use cito_io::schema::{self, TableKind, expectation, expectation::Col};
 use cito_model::terminal::Terminal;
 use cito_model::{Model, ModelVisitor, Scenario};
 use cito_moments::{StepMoments, UpdateForm, backward_trajectory, trajectory};
 use cito_paths::{DOMAIN_AUX, stream_state};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 /// Arguments of `cito expect`.
@@ -164,7 +167,7 @@ impl ModelVisitor for Identity<'_> {
         let mut left = Vec::new();
         for r in 0..self.replicates {
             let seed = stream_state(self.cfg.seed, DOMAIN_AUX, r)[0];
-            let mut rc = RunConfig::new(SamplerKind::Weighted, self.particles, seed);
+            let mut rc = RunConfig::new(WEIGHTED, self.particles, seed);
             rc.block = self.cfg.block;
             left.push(cito_engine::weighted_terminal_mean(
                 model,
@@ -191,6 +194,21 @@ fn fmt_opt(v: Option<f64>) -> String {
     v.map_or_else(|| "–".to_string(), |v| format!("{v:.6e}"))
 }
 
+/// The start points of `--grid`, one column per state (`cito_io::schema::grid`): a
+/// Parquet file through `cito_io::ReadTable` (any integer or float type), else CSV.
+fn read_grid(path: &Path, names: &[String]) -> Result<Vec<Vec<f64>>> {
+    let cols: Vec<String> = names.iter().map(|a| schema::grid::state(a)).collect();
+    let parquet = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("parquet"));
+    if parquet {
+        let table = ReadTable::open(path)?;
+        return cols.iter().map(|c| Ok(table.f64_column(c)?)).collect();
+    }
+    let cols: Vec<&str> = cols.iter().map(String::as_str).collect();
+    Ok(cito_io::read_numeric_columns(path, &cols)?)
+}
+
 pub(crate) fn run(args: &ExpectArgs) -> Result<ExitCode> {
     if let Some(out) = &args.out {
         crate::check_output_path(out, "--out")?;
@@ -214,9 +232,7 @@ pub(crate) fn run(args: &ExpectArgs) -> Result<ExitCode> {
         starts.push(Some(parse_point(s, names)?));
     }
     if let Some(grid) = &args.grid {
-        let cols: Vec<&str> = names.iter().map(String::as_str).collect();
-        let data = cito_io::read_numeric_columns(grid, &cols)
-            .with_context(|| format!("--grid {}", grid.display()))?;
+        let data = read_grid(grid, names).with_context(|| format!("--grid {}", grid.display()))?;
         let rows = data.first().map_or(0, Vec::len);
         if rows == 0 {
             bail!("--grid {}: no start points (no rows)", grid.display());
@@ -266,33 +282,32 @@ pub(crate) fn run(args: &ExpectArgs) -> Result<ExitCode> {
         );
     }
     if let Some(path) = &args.out {
-        let mut t = Table::new();
-        t.push_u64("point", (0..starts.len() as u64).collect());
-        for (c, name) in names.iter().enumerate() {
-            t.push_f64(
-                &format!("x_{name}"),
-                starts
-                    .iter()
-                    .map(|s| s.as_ref().expect("explicit")[c])
-                    .collect(),
-            );
-        }
         let e = &out.estimates;
-        t.push_opt_f64("estimate", e.iter().map(|e| e.value).collect());
-        t.push_opt_f64("std_error", e.iter().map(|e| e.std_error).collect());
-        t.push_opt_f64("log_estimate", e.iter().map(|e| e.log_value).collect());
-        t.push_opt_f64("closed_form", out.closed_form.clone());
-        t.push_f64("ess", e.iter().map(|e| e.ess).collect());
-        t.push_u64("n_killed", e.iter().map(|e| e.n_killed).collect());
-        t.push_u64("n_failed", e.iter().map(|e| e.n_failed).collect());
-        let mut meta = crate::base_metadata("expectation", &scenario);
+        let opt = |f: &dyn Fn(&cito_engine::Estimate) -> Option<f64>| D::opt_f64s(e.iter().map(f));
+        let columns = expectation::columns(names);
+        let t = schema::build(&columns, |col| match *col {
+            Col::Point => D::u64s(0..starts.len() as u64),
+            Col::State(c) => D::f64s(starts.iter().map(|s| s.as_ref().expect("explicit")[c])),
+            Col::Estimate => opt(&|e| e.value),
+            Col::StdError => opt(&|e| e.std_error),
+            Col::LogEstimate => opt(&|e| e.log_value),
+            Col::ClosedForm => D::opt_f64s(out.closed_form.iter().copied()),
+            Col::Ess => D::f64s(e.iter().map(|e| e.ess)),
+            Col::NKilled => D::u64s(e.iter().map(|e| e.n_killed)),
+            Col::NFailed => D::u64s(e.iter().map(|e| e.n_failed)),
+        })
+        .expect("the expectation table follows its schema");
+        let mut meta = crate::base_metadata(TableKind::Expectation.name(), &scenario);
         meta.extend([
-            ("cito.terminal".to_string(), args.terminal.clone()),
-            ("cito.seed".to_string(), args.seed.to_string()),
-            ("cito.paths".to_string(), args.paths.to_string()),
-            ("cito.block".to_string(), args.block.to_string()),
-            ("cito.steps".to_string(), scenario.spec.steps.to_string()),
-            ("cito.exact".to_string(), exact.to_string()),
+            (expectation::TERMINAL.to_string(), args.terminal.clone()),
+            (schema::meta::SEED.to_string(), args.seed.to_string()),
+            (schema::meta::PATHS.to_string(), args.paths.to_string()),
+            (schema::meta::BLOCK.to_string(), args.block.to_string()),
+            (
+                schema::meta::STEPS.to_string(),
+                scenario.spec.steps.to_string(),
+            ),
+            (expectation::EXACT.to_string(), exact.to_string()),
         ]);
         crate::write_table(path, &t, &meta)?;
     }

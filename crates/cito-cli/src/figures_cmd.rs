@@ -12,7 +12,11 @@
 use crate::plot_cmd::{self, Input, View};
 use crate::run_cmd::paths_table;
 use anyhow::{Context, Result};
-use cito_engine::{RunConfig, SamplerKind, Silent};
+use cito_engine::SamplerInfo;
+use cito_engine::registry::{CLOSED_LOOP, FREE, WEIGHTED};
+use cito_engine::{RunConfig, Silent};
+use cito_io::ReadTable;
+use cito_io::schema::{self, TableKind};
 use cito_model::{LoadOptions, Model, ModelVisitor, Scenario};
 use cito_moments::{MomentError, StepMoments, UpdateForm};
 use cito_plot::{Canvas, Format};
@@ -57,7 +61,7 @@ struct Job {
     text: &'static str,
     /// Short name used in the figure file names.
     slug: &'static str,
-    sampler: SamplerKind,
+    sampler: &'static SamplerInfo,
     paths: u64,
     seed: u64,
     every: usize,
@@ -78,7 +82,7 @@ const JOBS: [Job; 5] = [
         file: "paper-free.toml",
         text: include_str!("../../../data/scenarios/paper-free.toml"),
         slug: "free",
-        sampler: SamplerKind::Free,
+        sampler: FREE,
         paths: 10_000,
         seed: 1,
         every: 1,
@@ -91,7 +95,7 @@ const JOBS: [Job; 5] = [
         file: "paper-quadratic-target.toml",
         text: include_str!("../../../data/scenarios/paper-quadratic-target.toml"),
         slug: "quadratic-target",
-        sampler: SamplerKind::ClosedLoop,
+        sampler: CLOSED_LOOP,
         paths: 10_000,
         seed: 2,
         every: 1,
@@ -104,7 +108,7 @@ const JOBS: [Job; 5] = [
         file: "paper-log-barrier.toml",
         text: include_str!("../../../data/scenarios/paper-log-barrier.toml"),
         slug: "log-barrier",
-        sampler: SamplerKind::ClosedLoop,
+        sampler: CLOSED_LOOP,
         paths: 10_000,
         seed: 3,
         every: 1,
@@ -117,7 +121,7 @@ const JOBS: [Job; 5] = [
         file: "paper-double-well.toml",
         text: include_str!("../../../data/scenarios/paper-double-well.toml"),
         slug: "double-well",
-        sampler: SamplerKind::ClosedLoop,
+        sampler: CLOSED_LOOP,
         paths: 10_000,
         seed: 4,
         every: 1,
@@ -130,7 +134,7 @@ const JOBS: [Job; 5] = [
         file: "paper-quadratic-target.toml",
         text: include_str!("../../../data/scenarios/paper-quadratic-target.toml"),
         slug: "quadratic-target-weighted",
-        sampler: SamplerKind::Weighted,
+        sampler: WEIGHTED,
         paths: 10_000,
         seed: 5,
         every: 1,
@@ -188,9 +192,7 @@ pub(crate) fn run(args: &FiguresArgs) -> Result<ExitCode> {
         cfg.keep_paths = KEEP.min(cfg.paths);
         cfg.every = job.every;
         let out = crate::run_cmd::run_ensemble(&scenario, &cfg, args.threads, &Silent)
-            .with_context(|| {
-                format!("{}: the {} run failed", file.display(), job.sampler.name())
-            })?;
+            .with_context(|| format!("{}: the {} run failed", file.display(), job.sampler.name))?;
         let run_s = t0.elapsed().as_secs_f64();
         let rows = scenario
             .visit(Solve)
@@ -199,18 +201,18 @@ pub(crate) fn run(args: &FiguresArgs) -> Result<ExitCode> {
         let meta = crate::run_cmd::ensemble_metadata(&scenario, &cfg);
         let stats = crate::run_cmd::stats_table(&scenario, &cfg, &out.steps);
         let mut paths_meta = meta.clone();
-        paths_meta[1].1 = "paths".into();
-        paths_meta.push(("cito.keep".into(), cfg.keep_paths.to_string()));
-        paths_meta.push(("cito.every".into(), cfg.every.to_string()));
+        paths_meta[1].1 = TableKind::Paths.name().into();
+        paths_meta.push((schema::paths::KEEP.into(), cfg.keep_paths.to_string()));
+        paths_meta.push((schema::paths::EVERY.into(), cfg.every.to_string()));
         let paths = out
             .paths
             .as_ref()
             .map(|rec| paths_table(&scenario, rec))
             .unwrap_or_default();
         let moments = crate::moments_cmd::moments_table(&scenario, &rows);
-        let mut moments_meta = crate::base_metadata("moments", &scenario);
-        moments_meta.push(("cito.counter_term".into(), "true".into()));
-        moments_meta.push(("cito.closed_loop_start".into(), "mean".into()));
+        let mut moments_meta = crate::base_metadata(TableKind::Moments.name(), &scenario);
+        moments_meta.push((schema::moments::COUNTER_TERM.into(), "true".into()));
+        moments_meta.push((schema::meta::CLOSED_LOOP_START.into(), "mean".into()));
 
         let data_dir = args.out.join("data");
         let stats_path = data_dir.join(format!("{}-stats.parquet", job.slug));
@@ -223,24 +225,15 @@ pub(crate) fn run(args: &FiguresArgs) -> Result<ExitCode> {
             }
             crate::write_table(&moments_path, &moments, &moments_meta)?;
         }
-        let stats_in = Input {
-            path: &stats_path,
-            table: &stats,
-            meta: &meta,
-        };
-        let paths_in = Input {
-            path: &paths_path,
-            table: &paths,
-            meta: &paths_meta,
-        };
-        let moments_in = Input {
-            path: &moments_path,
-            table: &moments,
-            meta: &moments_meta,
-        };
+        let stats_read = ReadTable::from_table(&stats_path, &stats, &meta);
+        let paths_read = ReadTable::from_table(&paths_path, &paths, &paths_meta);
+        let moments_read = ReadTable::from_table(&moments_path, &moments, &moments_meta);
+        let stats_in = Input::new(&stats_read);
+        let paths_in = Input::new(&paths_read);
+        let moments_in = Input::new(&moments_read);
 
         let mut figs = Vec::new();
-        let sampler = job.sampler.name();
+        let sampler = job.sampler.name;
         let name = &scenario.name;
         if let Some(n) = job.paths_fig {
             let title = format!("Fig. {n} · {name} — {sampler} sample paths");

@@ -9,7 +9,6 @@
 #![warn(missing_docs)]
 
 mod bench_cmd;
-mod columns;
 mod expect_cmd;
 mod figures_cmd;
 mod moments_cmd;

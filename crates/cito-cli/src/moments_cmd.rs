@@ -1,8 +1,8 @@
 //! `cito moments`: the Gaussian difference equations to Parquet.
 
-use crate::columns::{triangle_names, vector_names};
 use anyhow::{Context, Result};
 use cito_io::Table;
+use cito_io::schema::{self, TableKind, moments};
 use cito_model::{Model, ModelVisitor, Scenario};
 use cito_moments::{MomentError, StepMoments, UpdateForm, trajectory};
 use faer::Mat;
@@ -55,13 +55,13 @@ pub(crate) fn run(args: &MomentsArgs) -> Result<ExitCode> {
             )
         })?;
     let table = moments_table(&scenario, &rows);
-    let mut meta = crate::base_metadata("moments", &scenario);
+    let mut meta = crate::base_metadata(TableKind::Moments.name(), &scenario);
     meta.push((
-        "cito.counter_term".into(),
+        moments::COUNTER_TERM.into(),
         (!args.no_counter_term).to_string(),
     ));
     meta.push((
-        "cito.closed_loop_start".into(),
+        schema::meta::CLOSED_LOOP_START.into(),
         if args.closed_loop_drawn {
             "drawn"
         } else {
@@ -73,62 +73,29 @@ pub(crate) fn run(args: &MomentsArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn vector_columns(
-    table: &mut Table,
-    names: &[String],
-    prefix: &str,
-    rows: &[StepMoments],
-    get: impl Fn(&StepMoments) -> Option<&[f64]>,
-) {
-    for (c, name) in vector_names(prefix, names).iter().enumerate() {
-        table.push_opt_f64(name, rows.iter().map(|r| get(r).map(|v| v[c])).collect());
-    }
-}
-
-fn matrix_columns(
-    table: &mut Table,
-    names: &[String],
-    prefix: &str,
-    rows: &[StepMoments],
-    get: impl Fn(&StepMoments) -> Option<&Mat<f64>>,
-) {
-    for (name, i, j) in triangle_names(prefix, names) {
-        table.push_opt_f64(
-            &name,
-            rows.iter().map(|r| get(r).map(|a| a[(i, j)])).collect(),
-        );
-    }
-}
-
-/// The `cito moments` schema (README, "Output schema").
+/// The `cito moments` table: the columns of `cito_io::schema::moments` (README,
+/// "Output schema"), filled from the difference equations' rows.
 pub(crate) fn moments_table(scenario: &Scenario, rows: &[StepMoments]) -> Table {
-    let names = &scenario.spec.state_names;
-    let controls = &scenario.spec.control_names;
-    let mut t = Table::new();
-    t.push_u64("step", rows.iter().map(|r| r.step as u64).collect());
-    t.push_f64("t", rows.iter().map(|r| r.t).collect());
-    vector_columns(&mut t, names, "mean_", rows, |r| Some(&r.state.mean));
-    matrix_columns(&mut t, names, "cov_", rows, |r| Some(&r.state.cov));
-    vector_columns(&mut t, names, "pred_mean_", rows, |r| {
-        r.predicted.as_ref().map(|p| &p.mean[..])
-    });
-    matrix_columns(&mut t, names, "pred_cov_", rows, |r| {
-        r.predicted.as_ref().map(|p| &p.cov)
-    });
-    vector_columns(&mut t, controls, "u_", rows, |r| r.control.as_deref());
-    t.push_opt_f64("log_z_step", rows.iter().map(|r| r.log_z_step).collect());
-    t.push_opt_f64("log_z", rows.iter().map(|r| r.log_z).collect());
-    vector_columns(&mut t, names, "cl_mean_", rows, |r| {
-        r.closed_loop.as_ref().map(|c| &c.mean[..])
-    });
-    matrix_columns(&mut t, names, "cl_cov_", rows, |r| {
-        r.closed_loop.as_ref().map(|c| &c.cov)
-    });
-    vector_columns(&mut t, controls, "cl_u_mean_", rows, |r| {
-        r.closed_loop_control.as_ref().map(|c| &c.0[..])
-    });
-    matrix_columns(&mut t, controls, "cl_u_cov_", rows, |r| {
-        r.closed_loop_control.as_ref().map(|c| &c.1)
-    });
-    t
+    use cito_io::ColumnData as D;
+    use cito_io::schema::moments::{self, Col};
+    let spec = &scenario.spec;
+    let opt = |f: &dyn Fn(&StepMoments) -> Option<f64>| D::opt_f64s(rows.iter().map(f));
+    let entry = |a: Option<&Mat<f64>>, i: usize, j: usize| a.map(|a| a[(i, j)]);
+    let columns = moments::columns(&spec.state_names, &spec.control_names);
+    cito_io::schema::build(&columns, |col| match *col {
+        Col::Step => D::u64s(rows.iter().map(|r| r.step as u64)),
+        Col::T => D::f64s(rows.iter().map(|r| r.t)),
+        Col::Mean(c) => opt(&|r| Some(r.state.mean[c])),
+        Col::Cov(i, j) => opt(&|r| Some(r.state.cov[(i, j)])),
+        Col::PredMean(c) => opt(&|r| r.predicted.as_ref().map(|p| p.mean[c])),
+        Col::PredCov(i, j) => opt(&|r| entry(r.predicted.as_ref().map(|p| &p.cov), i, j)),
+        Col::Control(c) => opt(&|r| r.control.as_deref().map(|v| v[c])),
+        Col::LogZStep => opt(&|r| r.log_z_step),
+        Col::LogZ => opt(&|r| r.log_z),
+        Col::ClMean(c) => opt(&|r| r.closed_loop.as_ref().map(|m| m.mean[c])),
+        Col::ClCov(i, j) => opt(&|r| entry(r.closed_loop.as_ref().map(|m| &m.cov), i, j)),
+        Col::ClUMean(c) => opt(&|r| r.closed_loop_control.as_ref().map(|u| u.0[c])),
+        Col::ClUCov(i, j) => opt(&|r| entry(r.closed_loop_control.as_ref().map(|u| &u.1), i, j)),
+    })
+    .expect("the moments table follows its schema")
 }

@@ -9,8 +9,10 @@
 //! The CSV has `step, t, true_<state>…, <observation columns>…` for `k = 1..=K`.
 
 use anyhow::{Context, Result, bail};
+use cito_io::ColumnData as D;
 use cito_io::Table;
-use cito_model::dense::{cholesky_lower, spd_inverse_from_cholesky};
+use cito_io::schema::{self, observations::Col};
+use cito_model::dense::{add_scaled_lower_product, cholesky_lower, spd_inverse_from_cholesky};
 use cito_model::potential::wrap_angle;
 use cito_model::{BuiltinPotential, Drift, Scenario};
 use cito_paths::PathNormals;
@@ -82,7 +84,7 @@ pub(crate) fn generate(scenario: &Scenario, seed: u64) -> Result<Table> {
     let mut eta = vec![0.0; n];
     let mut x = spec.mean0.clone();
     truth_noise.fill(m, &mut eps);
-    lower_mul_add(&cov0_chol, &eps, 1.0, &mut x);
+    add_scaled_lower_product(&cov0_chol, &eps, 1.0, &mut x);
     let mut f = vec![0.0; m];
     let mut y = Vec::with_capacity(n);
     let mut cols_x = vec![Vec::with_capacity(steps); m];
@@ -97,7 +99,7 @@ pub(crate) fn generate(scenario: &Scenario, seed: u64) -> Result<Table> {
         for c in 0..m {
             x[c] += f[c] * dt;
         }
-        lower_mul_add(&spec.q_chol, &eps, dt.sqrt(), &mut x);
+        add_scaled_lower_product(&spec.q_chol, &eps, dt.sqrt(), &mut x);
         if let Some(c) = x.iter().position(|v| !v.is_finite()) {
             bail!(
                 "the hidden path turned non-finite at step {} (coordinate {})",
@@ -107,7 +109,7 @@ pub(crate) fn generate(scenario: &Scenario, seed: u64) -> Result<Table> {
         }
         scenario.measure(&x, &mut y);
         obs_noise.fill(n, &mut eta);
-        lower_mul_add(&noise_chol, &eta, 1.0, &mut y);
+        add_scaled_lower_product(&noise_chol, &eta, 1.0, &mut y);
         for j in 0..n {
             cols_y[j].push(if angle(j) { wrap_angle(y[j]) } else { y[j] });
         }
@@ -115,23 +117,14 @@ pub(crate) fn generate(scenario: &Scenario, seed: u64) -> Result<Table> {
             cols_x[c].push(x[c]);
         }
     }
-    let mut table = Table::new();
-    table.push_u64(&file.step_column, (1..=steps as u64).collect());
-    table.push_f64("t", (1..=steps).map(|k| spec.time(k)).collect());
-    for (c, name) in spec.state_names.iter().enumerate() {
-        table.push_f64(&format!("true_{name}"), std::mem::take(&mut cols_x[c]));
-    }
-    for (j, name) in file.columns.iter().enumerate() {
-        table.push_f64(name, std::mem::take(&mut cols_y[j]));
-    }
+    let columns =
+        schema::observations::columns(&file.step_column, &spec.state_names, &file.columns);
+    let table = schema::build(&columns, |col| match *col {
+        Col::Step => D::u64s(1..=steps as u64),
+        Col::T => D::f64s((1..=steps).map(|k| spec.time(k))),
+        Col::True(c) => D::f64s(std::mem::take(&mut cols_x[c])),
+        Col::Observation(j) => D::f64s(std::mem::take(&mut cols_y[j])),
+    })
+    .expect("the observation table follows its schema");
     Ok(table)
-}
-
-/// `x += s · L e` for a lower-triangular row-major `L`.
-fn lower_mul_add(l: &[f64], e: &[f64], s: f64, x: &mut [f64]) {
-    let m = e.len();
-    for i in 0..m {
-        let v: f64 = (0..=i).map(|j| l[i * m + j] * e[j]).sum();
-        x[i] += s * v;
-    }
 }

@@ -3,7 +3,7 @@
 //! given power (see `cito_validate::plan`).
 
 use anyhow::{Result, bail};
-use cito_engine::SamplerKind;
+use cito_engine::SamplerInfo;
 use cito_validate::plan::{
     Kappa, count_means, detect, half_width_independent, half_width_weighted, pilot_kappa,
 };
@@ -18,8 +18,8 @@ pub(crate) struct PlanArgs {
     /// Scenario file (TOML).
     scenario: PathBuf,
     /// free | weighted | closed-loop.
-    #[arg(long)]
-    sampler: SamplerKind,
+    #[arg(long, value_parser = cito_engine::registry::parse)]
+    sampler: &'static SamplerInfo,
     /// Target half-width of the simultaneous (1 − α) confidence interval of every
     /// checked mean coordinate, in units of its standard deviation σ.
     #[arg(long)]
@@ -84,7 +84,7 @@ pub(crate) fn run(args: &PlanArgs) -> Result<ExitCode> {
     {
         bail!("--half-width must be positive, found {h}");
     }
-    let weighted = args.sampler == SamplerKind::Weighted;
+    let weighted = args.sampler.interacting;
     if weighted && args.replicates < 2 {
         bail!("--replicates must be at least 2, found {}", args.replicates);
     }
@@ -102,11 +102,7 @@ pub(crate) fn run(args: &PlanArgs) -> Result<ExitCode> {
     };
     println!(
         "cito plan: {} / {} sampler, K = {}, every {} step(s), α = {}",
-        scenario.name,
-        args.sampler.name(),
-        steps,
-        args.every,
-        args.alpha
+        scenario.name, args.sampler.name, steps, args.every, args.alpha
     );
     if let Some(k) = &kappa {
         println!(

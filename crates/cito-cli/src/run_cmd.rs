@@ -1,10 +1,8 @@
 //! `cito run`: a Monte Carlo ensemble, its per-step statistics to Parquet.
 
-use crate::columns::{triangle_names, vector_names};
 use anyhow::{Context, Result, bail};
-use cito_engine::{
-    EngineError, PathRecord, Progress, RunConfig, RunOutput, SamplerKind, StepSummary,
-};
+use cito_engine::SamplerInfo;
+use cito_engine::{EngineError, PathRecord, Progress, RunConfig, RunOutput, StepSummary};
 use cito_io::Table;
 use cito_model::{Model, ModelVisitor, Scenario};
 use cito_stats::Resampler;
@@ -22,8 +20,8 @@ pub(crate) struct RunArgs {
     /// Scenario file (TOML).
     scenario: PathBuf,
     /// free | weighted | closed-loop.
-    #[arg(long)]
-    sampler: SamplerKind,
+    #[arg(long, value_parser = cito_engine::registry::parse)]
+    sampler: &'static SamplerInfo,
     /// Number of paths N.
     #[arg(long)]
     paths: u64,
@@ -169,7 +167,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
         format!(
             "{}: the {} run failed",
             args.scenario.display(),
-            args.sampler.name()
+            args.sampler.name
         )
     })?;
     let wall = start.elapsed().as_secs_f64();
@@ -189,7 +187,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
             "cito run: {} × {} steps, {} sampler, {:.3} s wall, {:.3e} path-steps/s",
             args.paths,
             steps,
-            args.sampler.name(),
+            args.sampler.name,
             wall,
             path_steps / wall
         );
@@ -202,118 +200,61 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
 pub(crate) fn ensemble_metadata(scenario: &Scenario, cfg: &RunConfig) -> Vec<(String, String)> {
     let mut meta = crate::base_metadata("ensemble", scenario);
     meta.extend([
-        ("cito.sampler".into(), cfg.sampler.name().into()),
+        ("cito.sampler".into(), cfg.sampler.name.into()),
         ("cito.seed".into(), cfg.seed.to_string()),
         ("cito.paths".into(), cfg.paths.to_string()),
         ("cito.block".into(), cfg.block.to_string()),
         ("cito.steps".into(), scenario.spec.steps.to_string()),
         ("cito.strict".into(), cfg.strict.to_string()),
     ]);
-    match cfg.sampler {
-        SamplerKind::Weighted => {
-            meta.push(("cito.resampler".into(), cfg.resampler.to_string()));
-            meta.push((
-                "cito.resample_threshold".into(),
-                cfg.resample_threshold.to_string(),
-            ));
-        }
-        SamplerKind::ClosedLoop => {
-            meta.push((
-                "cito.closed_loop_start".into(),
-                if cfg.closed_loop_drawn {
-                    "drawn"
-                } else {
-                    "mean"
-                }
-                .into(),
-            ));
-        }
-        SamplerKind::Free => {}
-    }
+    meta.extend(cito_engine::registry::options_metadata(cfg));
     meta
 }
 
-/// The statistics schema (README, "Ensemble statistics").
+/// The statistics table: the columns of `cito_io::schema::ensemble` (README,
+/// "Ensemble statistics"), filled from the per-step summaries.
 pub(crate) fn stats_table(scenario: &Scenario, cfg: &RunConfig, steps: &[StepSummary]) -> Table {
-    let names = &scenario.spec.state_names;
-    let m = names.len();
-    let controls = &scenario.spec.control_names;
-    let p = controls.len();
-    let mut t = Table::new();
-    t.push_u64("step", steps.iter().map(|s| s.step as u64).collect());
-    t.push_f64("t", steps.iter().map(|s| s.t).collect());
-    for (c, name) in vector_names("mean_", names).iter().enumerate() {
-        t.push_opt_f64(
-            name,
-            steps
-                .iter()
-                .map(|s| s.mean.as_ref().map(|v| v[c]))
-                .collect(),
-        );
-    }
-    for (name, i, j) in triangle_names("cov_", names) {
-        t.push_opt_f64(
-            &name,
-            steps
-                .iter()
-                .map(|s| s.cov.as_ref().map(|v| v[i * m + j]))
-                .collect(),
-        );
-    }
-    t.push_u64("n_paths", steps.iter().map(|s| s.n_paths).collect());
-    t.push_u64("n_failed", steps.iter().map(|s| s.n_failed).collect());
-    t.push_f64("ess", steps.iter().map(|s| s.ess).collect());
-    t.push_opt_bool("resampled", steps.iter().map(|s| s.resampled).collect());
-    t.push_opt_f64("log_z_step", steps.iter().map(|s| s.log_z_step).collect());
-    t.push_opt_f64("log_z", steps.iter().map(|s| s.log_z).collect());
-    let closed = cfg.sampler == SamplerKind::ClosedLoop;
-    for (c, name) in vector_names("u_mean_", controls).iter().enumerate() {
-        t.push_opt_f64(
-            name,
-            steps
-                .iter()
-                .map(|s| s.u_mean.as_ref().filter(|_| closed).map(|v| v[c]))
-                .collect(),
-        );
-    }
-    for (name, i, j) in triangle_names("u_cov_", controls) {
-        t.push_opt_f64(
-            &name,
-            steps
-                .iter()
-                .map(|s| s.u_cov.as_ref().map(|v| v[i * p + j]))
-                .collect(),
-        );
-    }
-    t
+    use cito_io::ColumnData as D;
+    use cito_io::schema::ensemble::{self, Col};
+    let spec = &scenario.spec;
+    let (m, p) = (spec.state_names.len(), spec.control_names.len());
+    let closed = cfg.sampler.control;
+    let opt = |f: &dyn Fn(&StepSummary) -> Option<f64>| D::opt_f64s(steps.iter().map(f));
+    let columns = ensemble::columns(&spec.state_names, &spec.control_names, false);
+    cito_io::schema::build(&columns, |col| match *col {
+        Col::Step => D::u64s(steps.iter().map(|s| s.step as u64)),
+        Col::T => D::f64s(steps.iter().map(|s| s.t)),
+        Col::Mean(c) => opt(&|s| s.mean.as_ref().map(|v| v[c])),
+        Col::Cov(i, j) => opt(&|s| s.cov.as_ref().map(|v| v[i * m + j])),
+        Col::NPaths => D::u64s(steps.iter().map(|s| s.n_paths)),
+        Col::NFailed => D::u64s(steps.iter().map(|s| s.n_failed)),
+        Col::Ess => D::f64s(steps.iter().map(|s| s.ess)),
+        Col::Resampled => D::opt_bools(steps.iter().map(|s| s.resampled)),
+        Col::LogZStep => opt(&|s| s.log_z_step),
+        Col::LogZ => opt(&|s| s.log_z),
+        Col::UMean(c) => opt(&|s| s.u_mean.as_ref().filter(|_| closed).map(|v| v[c])),
+        Col::UCov(i, j) => opt(&|s| s.u_cov.as_ref().map(|v| v[i * p + j])),
+        // Not asked for: `columns(…, false)` has no quantile column.
+        Col::Quantile(..) => D::opt_f64s(steps.iter().map(|_| None)),
+    })
+    .expect("the statistics table follows its schema")
 }
 
-/// The paths schema: `path, step, t, x_<a>…, u_<u>…, log_w` (also `cito figures --keep-data`).
+/// The paths table: the columns of `cito_io::schema::paths`, `path, step, t, x_<a>…,
+/// u_<u>…, log_w` (also `cito figures --keep-data`).
 pub(crate) fn paths_table(scenario: &Scenario, rec: &PathRecord) -> Table {
-    let mut t = Table::new();
-    t.push_u64("path", rec.path.clone());
-    t.push_u64("step", rec.step.clone());
-    t.push_f64("t", rec.t.clone());
-    for (c, name) in vector_names("x_", &scenario.spec.state_names)
-        .iter()
-        .enumerate()
-    {
-        t.push_opt_f64(name, rec.x[c].clone());
-    }
-    for (c, name) in vector_names("u_", &scenario.spec.control_names)
-        .iter()
-        .enumerate()
-    {
-        t.push_opt_f64(
-            name,
-            rec.u
-                .as_ref()
-                .map_or_else(|| vec![None; rec.len()], |u| u[c].clone()),
-        );
-    }
-    t.push_opt_f64(
-        "log_w",
-        rec.log_w.clone().unwrap_or_else(|| vec![None; rec.len()]),
-    );
-    t
+    use cito_io::ColumnData as D;
+    use cito_io::schema::paths::{self, Col};
+    let spec = &scenario.spec;
+    let nulls = || vec![None; rec.len()];
+    let columns = paths::columns(&spec.state_names, &spec.control_names);
+    cito_io::schema::build(&columns, |col| match *col {
+        Col::Path => D::u64s(rec.path.iter().copied()),
+        Col::Step => D::u64s(rec.step.iter().copied()),
+        Col::T => D::f64s(rec.t.iter().copied()),
+        Col::State(c) => D::F64(rec.x[c].clone()),
+        Col::Control(c) => D::F64(rec.u.as_ref().map_or_else(nulls, |u| u[c].clone())),
+        Col::LogW => D::F64(rec.log_w.clone().unwrap_or_else(nulls)),
+    })
+    .expect("the paths table follows its schema")
 }

@@ -3,7 +3,7 @@
 //! equations are approximate, and `--calibrate` (the rejection rate over many seeds).
 
 use anyhow::{Context, Result, bail};
-use cito_engine::SamplerKind;
+use cito_engine::SamplerInfo;
 use cito_io::Table;
 use cito_model::Scenario;
 use cito_stats::Resampler;
@@ -27,8 +27,8 @@ pub(crate) struct ValidateArgs {
     #[arg(long)]
     suite: Option<PathBuf>,
     /// free | weighted | closed-loop (single case).
-    #[arg(long)]
-    sampler: Option<SamplerKind>,
+    #[arg(long, value_parser = cito_engine::registry::parse)]
+    sampler: Option<&'static SamplerInfo>,
     /// Paths per ensemble (per replicate for the weighted sampler); overrides a suite.
     #[arg(long)]
     paths: Option<u64>,
@@ -117,7 +117,7 @@ fn prepare(args: &ValidateArgs) -> Result<Plan> {
             let name = c
                 .name
                 .clone()
-                .unwrap_or_else(|| format!("{}/{}", scenario.name, c.sampler.name()));
+                .unwrap_or_else(|| format!("{}/{}", scenario.name, c.sampler.name));
             let paths = args.paths.or(c.paths).with_context(|| {
                 format!(
                     "{}: case `{name}` has no paths: set `paths` in the suite or pass --paths",
@@ -153,7 +153,7 @@ fn prepare(args: &ValidateArgs) -> Result<Plan> {
         let seed = args.seed.context("--seed is required with a SCENARIO")?;
         let scenario = crate::load_scenario(path, args.steps)?;
         let mut spec = CaseSpec::new(
-            format!("{}/{}", scenario.name, sampler.name()),
+            format!("{}/{}", scenario.name, sampler.name),
             sampler,
             paths,
             seed,
@@ -174,7 +174,7 @@ fn prepare(args: &ValidateArgs) -> Result<Plan> {
         if c.spec.every == 0 {
             bail!("--every must be at least 1");
         }
-        if c.spec.sampler == SamplerKind::Weighted && c.spec.replicates < 2 {
+        if c.spec.sampler.interacting && c.spec.replicates < 2 {
             bail!(
                 "--replicates must be at least 2, found {}",
                 c.spec.replicates
@@ -338,17 +338,15 @@ fn calibrate(args: &ValidateArgs, plan: &Plan) -> Result<ExitCode> {
     }
     print!("{out}");
     if let Some(path) = &args.report {
-        let mut t = Table::new();
-        t.push_u64("seed", (0..seeds).map(|i| first.wrapping_add(i)).collect());
-        t.push_opt_f64("p_run", p_runs.clone());
-        t.push_bool(
-            "reject",
-            p_runs
-                .iter()
-                .map(|p| p.is_some_and(|p| p <= plan.alpha))
-                .collect(),
-        );
-        t.push_u64("n_tests", n_tests);
+        use cito_io::ColumnData as D;
+        use cito_io::schema::calibration::{self, Col};
+        let t = cito_io::schema::build(&calibration::columns(), |col| match *col {
+            Col::Seed => D::u64s((0..seeds).map(|i| first.wrapping_add(i))),
+            Col::PRun => D::opt_f64s(p_runs.iter().copied()),
+            Col::Reject => D::bools(p_runs.iter().map(|p| p.is_some_and(|p| p <= plan.alpha))),
+            Col::NTests => D::u64s(n_tests.iter().copied()),
+        })
+        .expect("the calibration report follows its schema");
         let mut meta = common_metadata(plan, "calibration");
         meta.extend([
             ("cito.seeds".into(), seeds.to_string()),
@@ -369,11 +367,9 @@ fn calibrate(args: &ValidateArgs, plan: &Plan) -> Result<ExitCode> {
 fn case_line(spec: &CaseSpec, steps: usize) -> String {
     let mut s = format!(
         "{}: {} sampler, N = {}",
-        spec.name,
-        spec.sampler.name(),
-        spec.paths
+        spec.name, spec.sampler.name, spec.paths
     );
-    if spec.sampler == SamplerKind::Weighted {
+    if spec.sampler.interacting {
         let _ = write!(s, " × R = {}", spec.replicates);
     }
     let _ = write!(
@@ -564,42 +560,30 @@ fn report_table(run: &ValidationRun) -> Table {
         .enumerate()
         .flat_map(|(i, c)| c.records.iter().map(move |r| (i, r)))
         .collect();
-    let mut t = Table::new();
-    t.push_u64("case", rows.iter().map(|(i, _)| *i as u64).collect());
-    t.push_u64(
-        "statistic",
-        rows.iter().map(|(_, r)| r.statistic.code()).collect(),
-    );
-    t.push_u64("step", rows.iter().map(|(_, r)| r.step as u64).collect());
-    t.push_f64("t", rows.iter().map(|(_, r)| r.t).collect());
-    t.push_opt_f64(
-        "value",
-        rows.iter()
-            .map(|(_, r)| Some(r.value).filter(|v| v.is_finite()))
-            .collect(),
-    );
-    t.push_opt_f64("df1", rows.iter().map(|(_, r)| r.df1).collect());
-    t.push_opt_f64("df2", rows.iter().map(|(_, r)| r.df2).collect());
-    t.push_opt_f64("p_raw", rows.iter().map(|(_, r)| r.p_raw).collect());
-    t.push_opt_f64(
-        "p_adjusted",
-        rows.iter().map(|(_, r)| r.p_adjusted).collect(),
-    );
-    t.push_opt_bool(
-        "reject",
-        rows.iter()
-            .map(|(_, r)| r.p_adjusted.map(|p| p <= run.alpha))
-            .collect(),
-    );
-    t.push_opt_f64(
-        "se",
-        rows.iter()
-            .map(|(_, r)| r.se.filter(|v| v.is_finite()))
-            .collect(),
-    );
-    t.push_u64("n_paths", rows.iter().map(|(_, r)| r.n_paths).collect());
-    t.push_f64("ess", rows.iter().map(|(_, r)| r.ess).collect());
-    t
+    use cito_io::ColumnData as D;
+    use cito_io::schema::validation::{self, Col};
+    let opt = |f: &dyn Fn(&cito_validate::StatRecord) -> Option<f64>| {
+        D::opt_f64s(rows.iter().map(|(_, r)| f(r)))
+    };
+    cito_io::schema::build(&validation::columns(), |col| match *col {
+        Col::Case => D::u64s(rows.iter().map(|(i, _)| *i as u64)),
+        Col::Statistic => D::u64s(rows.iter().map(|(_, r)| r.statistic.code())),
+        Col::Step => D::u64s(rows.iter().map(|(_, r)| r.step as u64)),
+        Col::T => D::f64s(rows.iter().map(|(_, r)| r.t)),
+        Col::Value => opt(&|r| Some(r.value).filter(|v| v.is_finite())),
+        Col::Df1 => opt(&|r| r.df1),
+        Col::Df2 => opt(&|r| r.df2),
+        Col::PRaw => opt(&|r| r.p_raw),
+        Col::PAdjusted => opt(&|r| r.p_adjusted),
+        Col::Reject => D::opt_bools(
+            rows.iter()
+                .map(|(_, r)| r.p_adjusted.map(|p| p <= run.alpha)),
+        ),
+        Col::Se => opt(&|r| r.se.filter(|v| v.is_finite())),
+        Col::NPaths => D::u64s(rows.iter().map(|(_, r)| r.n_paths)),
+        Col::Ess => D::f64s(rows.iter().map(|(_, r)| r.ess)),
+    })
+    .expect("the validation report follows its schema")
 }
 
 fn statistic_codes() -> String {
@@ -628,7 +612,7 @@ fn common_metadata(plan: &Plan, kind: &str) -> Vec<(String, String)> {
             (key("name"), spec.name.clone()),
             (key("scenario_name"), c.scenario.name.clone()),
             (key("scenario"), c.scenario.text.clone()),
-            (key("sampler"), spec.sampler.name().into()),
+            (key("sampler"), spec.sampler.name.into()),
             (key("paths"), spec.paths.to_string()),
             (key("seed"), spec.seed.to_string()),
             (key("steps"), c.scenario.spec.steps.to_string()),
@@ -636,25 +620,11 @@ fn common_metadata(plan: &Plan, kind: &str) -> Vec<(String, String)> {
             (key("perturb"), spec.perturb.to_string()),
             (key("block"), spec.block.to_string()),
         ]);
-        match spec.sampler {
-            SamplerKind::Weighted => meta.extend([
-                (key("replicates"), spec.replicates.to_string()),
-                (key("resampler"), spec.resampler.to_string()),
-                (
-                    key("resample_threshold"),
-                    spec.resample_threshold.to_string(),
-                ),
-            ]),
-            SamplerKind::ClosedLoop => meta.push((
-                key("closed_loop_start"),
-                if spec.closed_loop_drawn {
-                    "drawn"
-                } else {
-                    "mean"
-                }
-                .into(),
-            )),
-            SamplerKind::Free => {}
+        if spec.sampler.interacting {
+            meta.push((key("replicates"), spec.replicates.to_string()));
+        }
+        for (k, v) in cito_engine::registry::options_metadata(&spec.run_config(0)) {
+            meta.push((key(k.trim_start_matches("cito.")), v));
         }
     }
     meta

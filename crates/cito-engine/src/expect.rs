@@ -11,10 +11,12 @@
 //! from the normalised weights of the final step (before its resampling), with the
 //! run's `log Ẑ`.
 
-use crate::{EngineError, RunConfig, SamplerKind, Silent};
+use crate::{EngineError, RunConfig, Silent};
 use cito_model::Model;
 use cito_model::terminal::Terminal;
+use cito_samplers::Sampler;
 use cito_samplers::backward::{Estimate, ExpectMoments, START_STRIDE, Start, expect_block};
+use cito_samplers::weighted::Weighted;
 use rayon::prelude::*;
 
 /// How a backward expectation is run.
@@ -107,38 +109,42 @@ pub fn expect<M: Model>(
 /// `E_{P_N}[C_N]` of the weighted sampler (MODEL.md §4.2) at its last step `N`: the
 /// terminal function averaged with the normalised weights of the particles of step
 /// `N` (before resampling), summed in block order; and the run's `log Ẑ = Σ_k log Ẑ_k`.
-/// `cfg.sampler` must be [`SamplerKind::Weighted`].
+/// It runs the weighted sampler whatever `cfg.sampler` says.
 pub fn weighted_terminal_mean<M: Model>(
     model: &M,
     cfg: &RunConfig,
     terminal: &Terminal,
 ) -> Result<(f64, f64), EngineError> {
-    if cfg.sampler != SamplerKind::Weighted {
-        return Err(EngineError::Config(
-            "weighted_terminal_mean runs the weighted sampler".into(),
-        ));
+    cfg.check()?;
+    let spec = model.spec();
+    let (m, last) = (spec.dim(), spec.steps);
+    let (out, blocks) = crate::particles::run(model, &Weighted, cfg, &(), &Silent)?;
+    let reports: Vec<_> = blocks
+        .iter()
+        .map(|b| Sampler::<M>::report(&Weighted, b, last))
+        .collect();
+    fn weights<'r>(r: &cito_samplers::BlockReport<'r>) -> (&'r [f64], f64) {
+        let w = r.weights.expect("the weighted sampler reports weights");
+        (w.linear, w.log_max)
     }
-    let m = model.spec().dim();
-    let (out, blocks) = crate::weighted_run::run_keep(model, cfg, &Silent)?;
     let log_z = out
         .steps
         .last()
         .and_then(|s| s.log_z)
         .expect("a weighted run reports log Ẑ");
-    let gmax = blocks
+    let gmax = reports
         .iter()
-        .map(|b| b.linear_weights().2)
+        .map(|r| weights(r).1)
         .fold(f64::NEG_INFINITY, f64::max);
     let (mut num, mut den) = (0.0, 0.0);
     let mut x = vec![0.0; m];
-    for b in &blocks {
-        let (w, _, lmax) = b.linear_weights();
+    for r in &reports {
+        let (w, lmax) = weights(r);
         if lmax == f64::NEG_INFINITY {
             continue;
         }
         let scale = (lmax - gmax).exp();
-        let xs = b.states();
-        let n = b.range().n;
+        let (xs, n) = (r.x, r.n());
         let (mut bn, mut bd) = (0.0, 0.0);
         for i in 0..n {
             if w[i] == 0.0 {

@@ -6,6 +6,11 @@
 //! is the same bits for any thread count. The noise of path `i` depends only on
 //! `(seed, i)`, and resampling draws on its own `(seed, step)` streams.
 //!
+//! The engine drives any [`Sampler`] (`cito-samplers`): [`run_sampler`] runs one
+//! given as a value, [`run`] one registered by name ([`registry`]). Per-step
+//! statistics are [`Collector`]s: the default [`Moments`] always, plus any collector
+//! the caller adds ([`Quantiles`], a tuple of several, or its own).
+//!
 //! * Free and closed-loop paths are independent: each block runs all `K` steps on its
 //!   own (its data stays in cache), and the blocks' statistics are merged in waves, in
 //!   order, so memory does not grow with `N`.
@@ -23,73 +28,40 @@
 //! partial statistics merge, in global block order, to the same bytes.
 #![warn(missing_docs)]
 
+mod collect;
 mod expect;
+mod independent;
+mod particles;
 mod paths;
+pub mod registry;
 mod summary;
-mod weighted_run;
 
 pub use cito_samplers::backward::Estimate;
+pub use cito_samplers::{BlockRange, BlockReport, Reference, Sampler, SamplerInfo};
+pub use collect::{Collector, Moments, QUANTILE_LEVELS, QuantileRanges, Quantiles, StepStats};
 pub use expect::{DRAWN_START, ExpectConfig, expect, weighted_terminal_mean};
 pub use paths::PathRecord;
 pub use summary::StepSummary;
 
 use cito_model::Model;
-use cito_samplers::closed_loop::{ClosedLoopBlock, ClosedLoopSetup};
-use cito_samplers::free::FreeBlock;
-use cito_samplers::{BlockRange, SampleError, StepStats};
+use cito_samplers::SampleError;
 use cito_stats::Resampler;
-use rayon::prelude::*;
-
-/// Which sampler.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum SamplerKind {
-    /// The plain process.
-    Free,
-    /// The weighted distribution as a Feynman–Kac particle system.
-    Weighted,
-    /// Each path carries its own covariance and control (the paper's figures).
-    ClosedLoop,
-}
-
-impl SamplerKind {
-    /// The name used on the command line and in metadata.
-    pub fn name(self) -> &'static str {
-        match self {
-            SamplerKind::Free => "free",
-            SamplerKind::Weighted => "weighted",
-            SamplerKind::ClosedLoop => "closed-loop",
-        }
-    }
-}
-
-impl std::str::FromStr for SamplerKind {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "free" => Ok(SamplerKind::Free),
-            "weighted" => Ok(SamplerKind::Weighted),
-            "closed-loop" => Ok(SamplerKind::ClosedLoop),
-            _ => Err(format!(
-                "unknown sampler `{s}`; valid names are free, weighted, closed-loop"
-            )),
-        }
-    }
-}
 
 /// What to run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunConfig {
-    /// The sampler.
-    pub sampler: SamplerKind,
+    /// The sampler (a registered one, see [`registry`], or the `info` of the sampler
+    /// given to [`run_sampler`]).
+    pub sampler: &'static SamplerInfo,
     /// Number of paths `N ≥ 1`.
     pub paths: u64,
     /// The seed.
     pub seed: u64,
     /// Paths per block (fixes the merge order; part of the reproducibility key).
     pub block: usize,
-    /// Weighted: resample when `ESS < threshold · N` (0 never, 1 every step).
+    /// Particle samplers: resample when `ESS < threshold · N` (0 never, 1 every step).
     pub resample_threshold: f64,
-    /// Weighted: the resampling scheme.
+    /// Particle samplers: the resampling scheme.
     pub resampler: Resampler,
     /// Stop at the first failed path instead of counting and dropping it.
     pub strict: bool,
@@ -103,7 +75,7 @@ pub struct RunConfig {
 
 impl RunConfig {
     /// Defaults: block 4096, threshold 0.5, systematic resampling.
-    pub fn new(sampler: SamplerKind, paths: u64, seed: u64) -> Self {
+    pub fn new(sampler: &'static SamplerInfo, paths: u64, seed: u64) -> Self {
         RunConfig {
             sampler,
             paths,
@@ -117,13 +89,35 @@ impl RunConfig {
             every: 1,
         }
     }
+
+    /// The arguments' ranges, checked before any work.
+    fn check(&self) -> Result<(), EngineError> {
+        if self.paths == 0 {
+            return Err(EngineError::Config("--paths must be at least 1".into()));
+        }
+        if self.block == 0 {
+            return Err(EngineError::Config("--block must be at least 1".into()));
+        }
+        if self.every == 0 {
+            return Err(EngineError::Config("--every must be at least 1".into()));
+        }
+        if !(0.0..=1.0).contains(&self.resample_threshold) {
+            return Err(EngineError::Config(format!(
+                "--resample-threshold must be in [0, 1], found {}",
+                self.resample_threshold
+            )));
+        }
+        Ok(())
+    }
 }
 
 /// The result of a run.
 #[derive(Debug, Clone, PartialEq)]
-pub struct RunOutput {
-    /// One summary per step `k = 0..K`.
+pub struct RunOutput<A = ()> {
+    /// One summary per step `k = 0..K` (the default collector's).
     pub steps: Vec<StepSummary>,
+    /// The added collector's accumulators, one per step, merged in block order.
+    pub collected: Vec<A>,
     /// The recorded paths, if any were asked for.
     pub paths: Option<PathRecord>,
 }
@@ -173,158 +167,71 @@ pub fn block_ranges(cfg: &RunConfig) -> Vec<BlockRange> {
         .collect()
 }
 
-/// Runs the ensemble.
+/// Runs the registered sampler `cfg.sampler` with the default statistics only.
 pub fn run<M: Model>(
     model: &M,
     cfg: &RunConfig,
     progress: &dyn Progress,
 ) -> Result<RunOutput, EngineError> {
-    if cfg.paths == 0 {
-        return Err(EngineError::Config("--paths must be at least 1".into()));
-    }
-    if cfg.block == 0 {
-        return Err(EngineError::Config("--block must be at least 1".into()));
-    }
-    if cfg.every == 0 {
-        return Err(EngineError::Config("--every must be at least 1".into()));
-    }
-    if !(0.0..=1.0).contains(&cfg.resample_threshold) {
-        return Err(EngineError::Config(format!(
-            "--resample-threshold must be in [0, 1], found {}",
-            cfg.resample_threshold
-        )));
-    }
-    match cfg.sampler {
-        SamplerKind::Free => run_independent(model, cfg, progress, None),
-        SamplerKind::ClosedLoop => {
-            let setup = ClosedLoopSetup::new(model, cfg.closed_loop_drawn)?;
-            run_independent(model, cfg, progress, Some(&setup))
-        }
-        SamplerKind::Weighted => weighted_run::run(model, cfg, progress),
-    }
+    run_collecting(model, cfg, &(), progress)
 }
 
-/// A free or closed-loop block, run through all steps.
-#[allow(clippy::large_enum_variant)] // one per block in flight, never in a hot collection
-enum IndependentBlock {
-    Free(FreeBlock),
-    ClosedLoop(ClosedLoopBlock),
-}
-
-/// The statistics of one block at every step, and its recorded paths.
-struct BlockResult {
-    stats: Vec<StepStats>,
-    paths: Option<PathRecord>,
-}
-
-fn run_block<M: Model>(
+/// Runs the registered sampler `cfg.sampler`, with `collector` next to the default
+/// statistics.
+pub fn run_collecting<M: Model, C: Collector>(
     model: &M,
     cfg: &RunConfig,
-    setup: Option<&ClosedLoopSetup>,
-    range: BlockRange,
-) -> Result<BlockResult, SampleError> {
-    let spec = model.spec();
-    let (m, p) = (spec.dim(), spec.control_dim());
-    let steps = spec.steps;
-    let mut block = match setup {
-        None => IndependentBlock::Free(FreeBlock::init(model, range)),
-        Some(s) => IndependentBlock::ClosedLoop(ClosedLoopBlock::init(model, s, range)),
-    };
-    let control = setup.is_some().then_some(p);
-    let mut record = PathRecord::for_block(cfg, range, m, control, false);
-    let mut stats = Vec::with_capacity(steps + 1);
-    for k in 0..=steps {
-        if k > 0 {
-            match &mut block {
-                IndependentBlock::Free(b) => b.step(model, k - 1, cfg.strict)?,
-                IndependentBlock::ClosedLoop(b) => {
-                    b.step(model, setup.expect("closed-loop setup"), k - 1, cfg.strict)?
-                }
-            }
-        }
-        let mut s = StepStats::new(m, control);
-        match &block {
-            IndependentBlock::Free(b) => {
-                b.observe(&mut s);
-                if let Some(r) = &mut record {
-                    let (x, live) = b.states();
-                    r.push(k, spec.time(k), x, None, None, live, range.n, steps);
-                }
-            }
-            IndependentBlock::ClosedLoop(b) => {
-                b.observe(&mut s, k > 0);
-                if let Some(r) = &mut record {
-                    let (x, u, live) = b.states();
-                    r.push(
-                        k,
-                        spec.time(k),
-                        x,
-                        (k > 0).then_some(u),
-                        None,
-                        live,
-                        range.n,
-                        steps,
-                    );
-                }
-            }
-        }
-        stats.push(s);
-    }
-    Ok(BlockResult {
-        stats,
-        paths: record,
-    })
-}
-
-fn run_independent<M: Model>(
-    model: &M,
-    cfg: &RunConfig,
+    collector: &C,
     progress: &dyn Progress,
-    setup: Option<&ClosedLoopSetup>,
-) -> Result<RunOutput, EngineError> {
-    let spec = model.spec();
-    let steps = spec.steps;
-    let ranges = block_ranges(cfg);
-    let control = setup.map(|_| spec.control_dim());
-    let mut total: Vec<StepStats> = (0..=steps)
-        .map(|_| StepStats::new(spec.dim(), control))
-        .collect();
-    let mut paths: Option<PathRecord> = None;
-    // Waves of blocks: results are merged strictly in block order, so the wave size
-    // (which follows the thread count) changes the memory in flight, never the result.
-    // Eight blocks per thread: the wave's end is a barrier, and with only two blocks
-    // per thread a thread slowed down (a shared machine) leaves the other idle.
-    let wave = 8 * rayon::current_num_threads().max(1);
-    for chunk in ranges.chunks(wave) {
-        let results: Vec<Result<BlockResult, SampleError>> = chunk
-            .par_iter()
-            .map(|r| {
-                let out = run_block(model, cfg, setup, *r);
-                progress.advance(r.n as u64 * steps as u64);
-                out
-            })
-            .collect();
-        for r in results {
-            let r = r?;
-            for (t, s) in total.iter_mut().zip(&r.stats) {
-                t.merge(s);
-            }
-            if let Some(p) = r.paths {
-                paths
-                    .get_or_insert_with(|| PathRecord::empty(p.dim(), p.control_dim(), false))
-                    .append(p);
-            }
-        }
+) -> Result<RunOutput<C::Acc>, EngineError> {
+    cfg.check()?;
+    registry::run(model, cfg, collector, progress)
+}
+
+/// Runs any sampler: independent paths block by block, a particle system
+/// ([`SamplerInfo::interacting`]) all blocks a step at a time with global resampling.
+/// `cfg.sampler` is ignored in favour of `sampler.info()`.
+pub fn run_sampler<M: Model, S: Sampler<M>, C: Collector>(
+    model: &M,
+    sampler: &S,
+    cfg: &RunConfig,
+    collector: &C,
+    progress: &dyn Progress,
+) -> Result<RunOutput<C::Acc>, EngineError> {
+    cfg.check()?;
+    if sampler.info().interacting {
+        particles::run(model, sampler, cfg, collector, progress).map(|(out, _)| out)
+    } else {
+        independent::run(model, sampler, cfg, collector, progress)
     }
-    let summaries = total
-        .iter()
-        .enumerate()
-        .map(|(k, s)| StepSummary::from_stats(k, spec.time(k), s, None, None, None))
-        .collect();
-    Ok(RunOutput {
-        steps: summaries,
-        paths,
-    })
+}
+
+/// The quantile collector of a run: its bins from a pilot of the run's first block
+/// (see [`Quantiles`]).
+pub fn quantile_collector<M: Model>(
+    model: &M,
+    cfg: &RunConfig,
+    bins: usize,
+) -> Result<Quantiles, EngineError> {
+    let pilot = RunConfig {
+        paths: cfg.paths.min(cfg.block as u64),
+        keep_paths: 0,
+        ..cfg.clone()
+    };
+    let ranges = QuantileRanges {
+        m: model.spec().dim(),
+    };
+    let out = run_collecting(model, &pilot, &ranges, &Silent)?;
+    Quantiles::from_pilot(&out.collected, bins).map_err(EngineError::Config)
+}
+
+/// The default collector of a sampler on a model.
+pub(crate) fn moments_of<M: Model>(model: &M, info: &SamplerInfo) -> Moments {
+    let spec = model.spec();
+    Moments {
+        m: spec.dim(),
+        control: info.control.then(|| spec.control_dim()),
+    }
 }
 
 /// Runs `f` on a rayon pool of `threads` threads (`None`: one per core). The result

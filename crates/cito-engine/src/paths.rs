@@ -1,7 +1,7 @@
 //! Recorded sample paths (the first `P` paths every `E` steps), long format.
 
 use crate::RunConfig;
-use cito_samplers::BlockRange;
+use cito_samplers::{BlockRange, BlockReport};
 
 /// Rows `(path, step, t, x…, u…, log_w)`, sorted by path then step. A failed path's
 /// values are `None`.
@@ -80,24 +80,17 @@ impl PathRecord {
         self.path.is_empty()
     }
 
-    /// Records step `k` of a block whose states are `x` (coordinate-major, `n` paths).
-    pub(crate) fn push(
-        &mut self,
-        k: usize,
-        t: f64,
-        x: &[f64],
-        u: Option<&[f64]>,
-        log_w: Option<&[f64]>,
-        live: &[bool],
-        n: usize,
-        last: usize,
-    ) {
+    /// Records step `k` of a block from its report.
+    pub(crate) fn push(&mut self, k: usize, t: f64, r: &BlockReport<'_>, last: usize) {
         if !k.is_multiple_of(self.every) && k != last {
             return;
         }
+        let n = r.n();
+        let (x, u, live) = (r.x, r.control, r.live);
+        let log_w = r.weights.map(|w| w.log);
         let count = ((self.keep - self.first_path) as usize).min(n);
         for i in 0..count {
-            let alive = live[i];
+            let alive = live.is_none_or(|l| l[i]);
             self.path.push(self.first_path + i as u64);
             self.step.push(k as u64);
             self.t.push(t);

@@ -1,6 +1,6 @@
 //! Finished per-step statistics.
 
-use cito_samplers::StepStats;
+use crate::StepStats;
 
 /// The ensemble statistics of one step, ready to be written. Every value that could
 /// not be estimated (no live path, fewer than two, `ESS ≤ 1`) is `None`, never NaN.

@@ -12,7 +12,10 @@ static TMP_COUNTER: AtomicU64 = AtomicU64::new(0);
 /// `.<name>.tmp-<pid>-<n>` in the target's directory (returning the file when done),
 /// syncs it and renames it over `path`. On any error, or a panic inside `write`, the
 /// temporary file is removed and an existing `path` is left as it was.
-pub(crate) fn write_atomically(
+///
+/// Every error it returns itself is an [`IoError::Io`] (naming the directory, the
+/// temporary file or `path`); `write` may return any.
+pub fn write_atomically(
     path: &Path,
     write: impl FnOnce(File) -> Result<File, IoError>,
 ) -> Result<(), IoError> {

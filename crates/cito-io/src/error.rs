@@ -123,6 +123,37 @@ pub enum IoError {
         data_type: String,
     },
 
+    /// A column has a type the reader asked for cannot be read as (a string
+    /// column read as integers, say).
+    #[error("column '{column}' of {} has type {data_type}, expected {expected}", path.display())]
+    WrongType {
+        /// The file being read.
+        path: PathBuf,
+        /// The column name.
+        column: String,
+        /// The column's (Arrow) data type, as text.
+        data_type: String,
+        /// What the reader accepts.
+        expected: &'static str,
+    },
+
+    /// A negative value in a column read as non-negative integers (a step or path
+    /// index, a count).
+    #[error(
+        "column '{column}' of {} holds the negative value {value} at row {row}, expected a non-negative integer",
+        path.display()
+    )]
+    NegativeValue {
+        /// The file being read.
+        path: PathBuf,
+        /// The column name.
+        column: String,
+        /// The 0-based row index.
+        row: usize,
+        /// The value.
+        value: i64,
+    },
+
     /// A requested column does not exist.
     #[error(
         "no column '{column}' in {} (available: {})",
@@ -264,6 +295,8 @@ impl IoError {
             | IoError::NonFinite { path, .. }
             | IoError::ReservedMetadataKey { path, .. }
             | IoError::UnsupportedType { path, .. }
+            | IoError::WrongType { path, .. }
+            | IoError::NegativeValue { path, .. }
             | IoError::MissingColumn { path, .. }
             | IoError::NullValue { path, .. }
             | IoError::CsvValue { path, .. }

@@ -9,7 +9,15 @@
 //! * [`read_parquet`] reads such a file back;
 //! * [`read_numeric_columns`] reads named numeric columns from a CSV or a
 //!   Parquet file (chosen by the `.csv` / `.parquet` extension) as `f64`, for
-//!   inputs such as observed data or reference curves.
+//!   inputs such as observed data or reference curves;
+//! * [`ReadTable::open`] reads any Parquet file for typed, converting column
+//!   access: [`ReadTable::u64_column`] accepts every integer type,
+//!   [`ReadTable::f64_column`] every float type, so files rewritten by pandas,
+//!   polars or pyarrow (`Int64` steps, `Float32` values) read like cito's own.
+//!
+//! The [`schema`] module describes every table kind cito writes (`moments`,
+//! `ensemble`, `paths`, `expectation`, `validation`, `calibration`): column
+//! names, types, nullability and metadata keys, for writers and readers alike.
 //!
 //! Every error is an [`IoError`] that names the file, and the column, row or
 //! line where that applies. Reading a file that is not Parquet, or is
@@ -56,13 +64,18 @@ mod atomic;
 mod csv;
 mod error;
 mod parquet_io;
+mod read_table;
+pub mod schema;
 mod table;
 
 use std::path::Path;
 
+pub use atomic::write_atomically;
 pub use csv::write_csv_atomic;
 pub use error::IoError;
 pub use parquet_io::{MAX_ROW_GROUP_ROWS, ZSTD_LEVEL, read_parquet, write_parquet_atomic};
+pub use read_table::ReadTable;
+pub use schema::{ColumnSpec, ColumnType, SchemaError, TableKind};
 pub use table::{Column, ColumnData, Table};
 
 /// Read named numeric columns from a CSV (header row, comma separated, '#'

@@ -176,12 +176,14 @@ fn writer_properties(
     Ok(builder.build())
 }
 
-fn open_builder(path: &Path) -> Result<ParquetRecordBatchReaderBuilder<File>, IoError> {
+pub(crate) fn open_builder(path: &Path) -> Result<ParquetRecordBatchReaderBuilder<File>, IoError> {
     let file = File::open(path).map_err(IoError::io(path))?;
     ParquetRecordBatchReaderBuilder::try_new(file).map_err(IoError::parquet(path))
 }
 
-fn footer_metadata(builder: &ParquetRecordBatchReaderBuilder<File>) -> Vec<(String, String)> {
+pub(crate) fn footer_metadata(
+    builder: &ParquetRecordBatchReaderBuilder<File>,
+) -> Vec<(String, String)> {
     builder
         .metadata()
         .file_metadata()
@@ -212,7 +214,10 @@ pub fn read_parquet(path: &Path) -> Result<(Table, Vec<(String, String)>), IoErr
 ///
 /// The closure only reads a file into fresh buffers that are dropped on
 /// unwind, so no broken state can be observed afterwards.
-fn guard_panics<T>(path: &Path, f: impl FnOnce() -> Result<T, IoError>) -> Result<T, IoError> {
+pub(crate) fn guard_panics<T>(
+    path: &Path,
+    f: impl FnOnce() -> Result<T, IoError>,
+) -> Result<T, IoError> {
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|payload| {
         let message = payload
             .downcast_ref::<&str>()

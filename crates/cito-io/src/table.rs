@@ -27,6 +27,31 @@ impl ColumnData {
         self.len() == 0
     }
 
+    /// A `U64` column of these values.
+    pub fn u64s(values: impl IntoIterator<Item = u64>) -> Self {
+        ColumnData::U64(values.into_iter().collect())
+    }
+
+    /// An `F64` column of these values, none missing.
+    pub fn f64s(values: impl IntoIterator<Item = f64>) -> Self {
+        ColumnData::F64(values.into_iter().map(Some).collect())
+    }
+
+    /// An `F64` column in which `None` marks a missing value.
+    pub fn opt_f64s(values: impl IntoIterator<Item = Option<f64>>) -> Self {
+        ColumnData::F64(values.into_iter().collect())
+    }
+
+    /// A `Bool` column in which `None` marks a missing value.
+    pub fn opt_bools(values: impl IntoIterator<Item = Option<bool>>) -> Self {
+        ColumnData::Bool(values.into_iter().collect())
+    }
+
+    /// A `Bool` column of these values, none missing.
+    pub fn bools(values: impl IntoIterator<Item = bool>) -> Self {
+        ColumnData::Bool(values.into_iter().map(Some).collect())
+    }
+
     /// A short name of the kind of column: `"u64"`, `"f64"` or `"bool"`.
     pub fn kind(&self) -> &'static str {
         match self {

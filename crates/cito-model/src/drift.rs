@@ -3,8 +3,10 @@
 //! * [`LimitCycle`] — the paper's forced limit cycle (eq:07-27):
 //!   `f₁ = ε x₂`, `f₂ = ε [(1 − x₁² − x₂²) x₂ − x₁ + a x₂ sin(ω t)]`,
 //!   with `ε = 0.005`, `a = 3`, `ω = 0.005` in the paper.
-//! * [`Affine`] — `f = A x + b`, any dimension: the exact validation cases.
+//! * [`Affine`] — `f = A x + b`, any dimension: the exact validation cases. It is
+//!   the built-in that reports [`Drift::is_affine`].
 
+use crate::error::{ModelError, check_all_finite, check_dim, check_len};
 use crate::traits::Drift;
 
 /// The paper's limit-cycle drift (eq:07-27), two-dimensional.
@@ -122,11 +124,25 @@ pub struct Affine {
 }
 
 impl Affine {
-    /// `A` is `m × m` row-major, `b` has length `m`.
-    pub fn new(a: Vec<f64>, b: Vec<f64>) -> Self {
+    /// `A` is `m × m` row-major, `b` has length `m ≥ 1`, all entries finite.
+    ///
+    /// ```
+    /// use cito_model::{Drift, ModelError, drift::Affine};
+    /// let f = Affine::new(vec![-0.5, 0.0, 0.0, -0.5], vec![0.1, 0.0])?;
+    /// assert!(f.is_affine());
+    /// assert!(matches!(
+    ///     Affine::new(vec![1.0, 0.0, 0.0], vec![0.0, 0.0]),
+    ///     Err(ModelError::WrongLength { expected: 4, found: 3, .. })
+    /// ));
+    /// # Ok::<(), ModelError>(())
+    /// ```
+    pub fn new(a: Vec<f64>, b: Vec<f64>) -> Result<Self, ModelError> {
         let m = b.len();
-        assert_eq!(a.len(), m * m, "Affine: A must be m × m");
-        Affine { m, a, b }
+        check_dim("b.len()", m, 1)?;
+        check_len("a", &a, m * m)?;
+        check_all_finite("a", &a)?;
+        check_all_finite("b", &b)?;
+        Ok(Affine { m, a, b })
     }
 
     /// The matrix `A`.
@@ -162,6 +178,10 @@ impl Drift for Affine {
 
     fn jacobian(&self, _t: f64, _x: &[f64], out: &mut [f64]) {
         out.copy_from_slice(&self.a);
+    }
+
+    fn is_affine(&self) -> bool {
+        true
     }
 
     fn eval_block(&self, _t: f64, xs: &[f64], n: usize, out: &mut [f64]) {

@@ -11,7 +11,9 @@
 //!   [`Scenario::visit`] hands a monomorphised model to a [`ModelVisitor`];
 //! * [`terminal`] — the terminal functions `C_N(x)` of the dual backward formula
 //!   (`cito expect --terminal`);
-//! * [`dense`] — the few row-major matrix helpers validation needs.
+//! * [`dense`] — the few row-major matrix helpers validation needs;
+//! * [`error`] — [`ModelError`], returned by the validating constructors
+//!   ([`ModelSpec::new`], [`drift::Affine::new`], the potentials' `new`).
 //!
 //! ```
 //! use cito_model::{Drift, drift::LimitCycle};
@@ -24,11 +26,13 @@
 
 pub mod dense;
 pub mod drift;
+pub mod error;
 pub mod potential;
 pub mod scenario;
 pub mod terminal;
 pub mod traits;
 
+pub use error::ModelError;
 pub use scenario::{
     BuiltinDrift, BuiltinPotential, LoadOptions, ModelVisitor, Scenario, ScenarioError, TableReader,
 };

@@ -12,7 +12,23 @@
 //! (eq:06-01-01, 06-01-02): with `H = ∂h/∂x` the update of `cito-moments` is the EKF.
 //! Angle components of a measurement (a bearing) have their residual wrapped into
 //! `(−π, π]`.
+//!
+//! What each reports about itself (the properties validation decides exactness by,
+//! MODEL.md §5):
+//!
+//! | type | [`residual_is_affine`](Potential::residual_is_affine) | [`value_is_quadratic`](Potential::value_is_quadratic) | [`sigma_nu_is_constant`](Potential::sigma_nu_is_constant) |
+//! |---|---|---|---|
+//! | [`QuadraticTarget`] | yes | yes | yes |
+//! | [`LogBarrier`] | yes | no | no (`Σ_ν = diag(l² / a)`) |
+//! | [`DoubleWell`] | no | yes | yes |
+//! | [`Observation`] | when `h` is linear ([`Measurement::is_linear`]) with no angle | yes | yes |
+//!
+//! The constructors validate their input and return a [`ModelError`] naming the
+//! offending parameter.
 
+use crate::error::{
+    ModelError, check_all_finite, check_dim, check_finite, check_len, check_positive, check_spd,
+};
 use crate::traits::{
     At, LinearizationMut, LinearizationShape, Potential, linearize_block_per_point,
 };
@@ -44,6 +60,25 @@ impl Target {
         }
     }
 
+    /// Checks that `d` has at least one component and finite parameters; returns its
+    /// dimension.
+    fn validate(&self) -> Result<usize, ModelError> {
+        check_dim("target dimension", self.dim(), 1)?;
+        match self {
+            Target::Constant(d) => check_all_finite("target", d)?,
+            Target::Tanh {
+                scale,
+                rate,
+                center,
+            } => {
+                check_all_finite("target.scale", scale)?;
+                check_finite("target.rate", *rate)?;
+                check_finite("target.center", *center)?;
+            }
+        }
+        Ok(self.dim())
+    }
+
     /// `out = d(t)`.
     pub fn eval(&self, t: f64, out: &mut [f64]) {
         match self {
@@ -70,6 +105,12 @@ struct QuadraticForm {
 }
 
 impl QuadraticForm {
+    /// `W` (`n × n`) checked symmetric positive definite (eq:05-17-01).
+    fn new(n: usize, w: Vec<f64>) -> Result<Self, ModelError> {
+        check_spd("w", &w, n)?;
+        Ok(QuadraticForm { n, w })
+    }
+
     fn value(&self, l: &[f64]) -> f64 {
         let n = self.n;
         let mut s = 0.0;
@@ -171,14 +212,27 @@ pub struct QuadraticTarget {
 }
 
 impl QuadraticTarget {
-    /// `w = Σ_ν⁻¹` (`m × m`, positive definite), target of dimension `m`.
-    pub fn new(target: Target, w: Vec<f64>) -> Self {
-        let n = target.dim();
-        assert_eq!(w.len(), n * n);
-        QuadraticTarget {
+    /// `w = Σ_ν⁻¹` (`n × n`, symmetric positive definite), target of dimension
+    /// `n ≥ 1` with finite parameters.
+    ///
+    /// ```
+    /// use cito_model::ModelError;
+    /// use cito_model::potential::{QuadraticTarget, Target};
+    /// let d = Target::Constant(vec![0.2, -0.1]);
+    /// let p = QuadraticTarget::new(d.clone(), vec![1e3, 0.0, 0.0, 1e4])?;
+    /// assert_eq!(p.weight(), &[1e3, 0.0, 0.0, 1e4]);
+    /// assert!(matches!(
+    ///     QuadraticTarget::new(d, vec![1.0, 2.0, 2.0, 1.0]),
+    ///     Err(ModelError::NotPositiveDefinite { .. })
+    /// ));
+    /// # Ok::<(), ModelError>(())
+    /// ```
+    pub fn new(target: Target, w: Vec<f64>) -> Result<Self, ModelError> {
+        let n = target.validate()?;
+        Ok(QuadraticTarget {
             target,
-            form: QuadraticForm { n, w },
-        }
+            form: QuadraticForm::new(n, w)?,
+        })
     }
 
     /// The target `d(t)`.
@@ -216,6 +270,12 @@ impl Potential for QuadraticTarget {
     }
     fn hessian(&self, _: At, _: &[f64], out: &mut [f64]) {
         out.copy_from_slice(&self.form.w);
+    }
+    fn residual_is_affine(&self) -> bool {
+        true
+    }
+    fn value_is_quadratic(&self) -> bool {
+        true
     }
     fn value_block(&self, at: At, m: usize, xs: &[f64], n: usize, out: &mut [f64]) {
         if m != 2 {
@@ -270,9 +330,13 @@ pub struct LogBarrier {
 }
 
 impl LogBarrier {
-    /// `a`, all positive.
-    pub fn new(a: Vec<f64>) -> Self {
-        LogBarrier { a }
+    /// `a`, at least one weight, all finite and positive.
+    pub fn new(a: Vec<f64>) -> Result<Self, ModelError> {
+        check_dim("a.len()", a.len(), 1)?;
+        for (i, v) in a.iter().enumerate() {
+            check_positive(&format!("a[{i}]"), *v)?;
+        }
+        Ok(LogBarrier { a })
     }
 
     /// The barrier weights `a`.
@@ -315,6 +379,9 @@ impl Potential for LogBarrier {
         for i in 0..n {
             out[i * n + i] = self.a[i] / (l[i] * l[i]);
         }
+    }
+    fn residual_is_affine(&self) -> bool {
+        true
     }
     fn linearize_block(
         &self,
@@ -369,14 +436,14 @@ pub struct DoubleWell {
 }
 
 impl DoubleWell {
-    /// `w = Σ_ν⁻¹` (`m × m`), target of dimension `m`.
-    pub fn new(target: Target, w: Vec<f64>) -> Self {
-        let n = target.dim();
-        assert_eq!(w.len(), n * n);
-        DoubleWell {
+    /// `w = Σ_ν⁻¹` (`n × n`, symmetric positive definite), target of dimension
+    /// `n ≥ 1` with finite parameters.
+    pub fn new(target: Target, w: Vec<f64>) -> Result<Self, ModelError> {
+        let n = target.validate()?;
+        Ok(DoubleWell {
             target,
-            form: QuadraticForm { n, w },
-        }
+            form: QuadraticForm::new(n, w)?,
+        })
     }
 
     /// The target `d(t)`.
@@ -422,6 +489,9 @@ impl Potential for DoubleWell {
     }
     fn hessian(&self, _: At, _: &[f64], out: &mut [f64]) {
         out.copy_from_slice(&self.form.w);
+    }
+    fn value_is_quadratic(&self) -> bool {
+        true
     }
     fn linearize_block(
         &self,
@@ -473,6 +543,11 @@ pub trait Measurement: Send + Sync {
     fn is_angle(&self, _j: usize) -> bool {
         false
     }
+    /// Whether `h` is affine in `x` (`∂h/∂x` the same everywhere, zero curvature).
+    /// The default claims nothing.
+    fn is_linear(&self) -> bool {
+        false
+    }
 }
 
 /// `h(x) = C x` (`C` is `n × m`).
@@ -484,10 +559,13 @@ pub struct LinearMeasurement {
 }
 
 impl LinearMeasurement {
-    /// `c` is `n × m` row-major.
-    pub fn new(n: usize, m: usize, c: Vec<f64>) -> Self {
-        assert_eq!(c.len(), n * m);
-        LinearMeasurement { n, m, c }
+    /// `c` is `n × m` row-major (`n, m ≥ 1`), all entries finite.
+    pub fn new(n: usize, m: usize, c: Vec<f64>) -> Result<Self, ModelError> {
+        check_dim("n", n, 1)?;
+        check_dim("m", m, 1)?;
+        check_len("c", &c, n * m)?;
+        check_all_finite("c", &c)?;
+        Ok(LinearMeasurement { n, m, c })
     }
 }
 
@@ -506,6 +584,9 @@ impl Measurement for LinearMeasurement {
     fn curvature(&self, _: &[f64], _: &[f64], out: &mut [f64]) {
         out.fill(0.0);
     }
+    fn is_linear(&self) -> bool {
+        true
+    }
 }
 
 /// Range and bearing of `(x₁, x₂)` from a sensor at `origin`: `h = (r, θ)`,
@@ -518,10 +599,11 @@ pub struct RangeBearing {
 }
 
 impl RangeBearing {
-    /// A sensor at `origin` observing the first two of `m ≥ 2` coordinates.
-    pub fn new(m: usize, origin: [f64; 2]) -> Self {
-        assert!(m >= 2);
-        RangeBearing { m, origin }
+    /// A sensor at a finite `origin` observing the first two of `m ≥ 2` coordinates.
+    pub fn new(m: usize, origin: [f64; 2]) -> Result<Self, ModelError> {
+        check_dim("m", m, 2)?;
+        check_all_finite("origin", &origin)?;
+        Ok(RangeBearing { m, origin })
     }
 }
 
@@ -573,10 +655,15 @@ pub struct Ranges {
 }
 
 impl Ranges {
-    /// Beacons at `origins`, observing the first two of `m ≥ 2` coordinates.
-    pub fn new(m: usize, origins: Vec<[f64; 2]>) -> Self {
-        assert!(m >= 2);
-        Ranges { m, origins }
+    /// At least one beacon at finite `origins`, observing the first two of `m ≥ 2`
+    /// coordinates.
+    pub fn new(m: usize, origins: Vec<[f64; 2]>) -> Result<Self, ModelError> {
+        check_dim("m", m, 2)?;
+        check_dim("origins.len()", origins.len(), 1)?;
+        for (j, o) in origins.iter().enumerate() {
+            check_all_finite(&format!("origins[{j}]"), o)?;
+        }
+        Ok(Ranges { m, origins })
     }
 }
 
@@ -625,16 +712,21 @@ pub struct Observation<H> {
 }
 
 impl<H: Measurement> Observation<H> {
-    /// `w = Σ_ν⁻¹` (`n × n`); `y` has one row of length `n` per step, `y[k·n..]` is `y_k`.
-    pub fn new(h: H, w: Vec<f64>, y: Vec<f64>) -> Self {
+    /// `w = Σ_ν⁻¹` (`n × n`, symmetric positive definite, `n = h.dim() ≥ 1`); `y`
+    /// has one row of length `n` per step, `y[k·n..]` is `y_k` (a row with a
+    /// non-finite value is a step without an observation).
+    pub fn new(h: H, w: Vec<f64>, y: Vec<f64>) -> Result<Self, ModelError> {
         let n = h.dim();
-        assert_eq!(w.len(), n * n);
-        assert_eq!(y.len() % n.max(1), 0);
-        Observation {
-            h,
-            form: QuadraticForm { n, w },
-            y,
+        check_dim("h.dim()", n, 1)?;
+        let form = QuadraticForm::new(n, w)?;
+        if !y.len().is_multiple_of(n) {
+            return Err(ModelError::NotMultiple {
+                param: "y".to_string(),
+                of: n,
+                found: y.len(),
+            });
         }
+        Ok(Observation { h, form, y })
     }
 
     /// The measurement function.
@@ -687,6 +779,13 @@ impl<H: Measurement> Potential for Observation<H> {
     }
     fn hessian(&self, _: At, _: &[f64], out: &mut [f64]) {
         out.copy_from_slice(&self.form.w);
+    }
+    fn residual_is_affine(&self) -> bool {
+        // A wrapped angle is not affine, even of a linear `h`.
+        self.h.is_linear() && (0..self.form.n).all(|j| !self.h.is_angle(j))
+    }
+    fn value_is_quadratic(&self) -> bool {
+        true
     }
 }
 

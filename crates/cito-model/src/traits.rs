@@ -19,10 +19,21 @@
 //!   type that implements these traits; the built-ins ([`crate::drift`],
 //!   [`crate::potential`]) are ordinary implementations.
 //!
+//! Each trait also has a few property methods with conservative defaults (`false`):
+//! [`Drift::is_affine`], [`Potential::residual_is_affine`],
+//! [`Potential::value_is_quadratic`] and [`Potential::sigma_nu_is_constant`]. They
+//! say when the Gaussian difference equations are exact (MODEL.md §5), which is how
+//! validation decides what it can test; a model that does not override them is
+//! simply treated as approximate.
+//!
 //! All matrices are dense row-major `f64` slices: `a[i * ncols + j]`. Block methods
 //! work on structure-of-arrays data: `xs[c * n + i]` is coordinate `c` of path `i`.
 //! Their default implementations loop over paths; built-ins override them where a
 //! vectorised loop is measurably faster.
+
+use crate::error::{
+    ModelError, check_all_finite, check_dim, check_finite, check_len, check_positive, check_spd,
+};
 
 /// The time at which a potential is evaluated: the step index (observations are
 /// indexed by it) and the time `t = t_0 + step · Δt`.
@@ -39,6 +50,46 @@ pub struct At {
 const STACK_DIM: usize = 64;
 
 /// The drift `f(t, x)` of the process and its Jacobian.
+///
+/// A user drift implements [`dim`](Self::dim), [`eval`](Self::eval) and
+/// [`jacobian`](Self::jacobian); the block methods have defaults that loop over the
+/// paths. For example the Van der Pol oscillator `ẋ₁ = x₂`, `ẋ₂ = μ (1 − x₁²) x₂ − x₁`:
+///
+/// ```
+/// use cito_model::Drift;
+///
+/// struct VanDerPol {
+///     mu: f64,
+/// }
+///
+/// impl Drift for VanDerPol {
+///     fn dim(&self) -> usize {
+///         2
+///     }
+///     fn eval(&self, _t: f64, x: &[f64], out: &mut [f64]) {
+///         out[0] = x[1];
+///         out[1] = self.mu * (1.0 - x[0] * x[0]) * x[1] - x[0];
+///     }
+///     fn jacobian(&self, _t: f64, x: &[f64], out: &mut [f64]) {
+///         out[0] = 0.0;
+///         out[1] = 1.0;
+///         out[2] = -2.0 * self.mu * x[0] * x[1] - 1.0;
+///         out[3] = self.mu * (1.0 - x[0] * x[0]);
+///     }
+///     // Not affine: `is_affine` keeps its default `false`.
+/// }
+///
+/// let f = VanDerPol { mu: 1.0 };
+/// let mut out = [0.0; 2];
+/// f.eval(0.0, &[2.0, 0.0], &mut out);
+/// assert_eq!(out, [0.0, -2.0]);
+/// assert!(!f.is_affine());
+/// // The block methods come with the trait: two paths, x₁ of both, then x₂ of both.
+/// let xs = [2.0, 1.0, 0.0, 0.5];
+/// let mut fs = [0.0; 4];
+/// f.eval_block(0.0, &xs, 2, &mut fs);
+/// assert_eq!(fs, [0.0, 0.5, -2.0, -1.0]);
+/// ```
 pub trait Drift: Send + Sync {
     /// State dimension `m`.
     fn dim(&self) -> usize;
@@ -46,6 +97,12 @@ pub trait Drift: Send + Sync {
     fn eval(&self, t: f64, x: &[f64], out: &mut [f64]);
     /// `out = ∂f/∂x (t, x)`, `m × m` row-major.
     fn jacobian(&self, t: f64, x: &[f64], out: &mut [f64]);
+    /// Whether `f(t, x)` is affine in `x`, `f = A(t) x + b(t)`: `J_f` does not depend
+    /// on `x`. Then the prediction step is exact (MODEL.md §5). The default claims
+    /// nothing (`false`); a `true` must hold at every `t` and `x`.
+    fn is_affine(&self) -> bool {
+        false
+    }
     /// `out = f(t, x)` for `n` paths in structure-of-arrays layout.
     fn eval_block(&self, t: f64, xs: &[f64], n: usize, out: &mut [f64]) {
         let m = self.dim();
@@ -86,17 +143,7 @@ pub trait Drift: Send + Sync {
         for (x, f) in xs[..m * n].iter_mut().zip(&f[..m * n]) {
             *x += f * dt;
         }
-        for c in 0..m {
-            let xc = &mut xs[c * n..(c + 1) * n];
-            for j in 0..=c {
-                let a = b[c * m + j];
-                if a != 0.0 {
-                    for (x, e) in xc.iter_mut().zip(&eps[j * n..(j + 1) * n]) {
-                        *x += a * e;
-                    }
-                }
-            }
-        }
+        crate::dense::add_lower_times(xs, b, 1.0, eps, m, n);
         // A non-short-circuiting `&` reduction, which vectorises.
         xs[..m * n].iter().fold(true, |acc, v| acc & v.is_finite())
     }
@@ -160,6 +207,63 @@ pub struct LinearizationMut<'a> {
 /// Requirements: `∇²_l V` must be positive definite wherever the moment equations
 /// evaluate it (eq:05-17-01); outside the potential's domain `value` returns `+∞`
 /// and the other methods may return anything (callers check the domain first).
+///
+/// A user potential implements the scalar methods; the block methods have defaults.
+/// For example `V = ½ w l²` of the distance `l = x₁ − c` of the first coordinate
+/// from `c`, which is quadratic in an affine residual and says so:
+///
+/// ```
+/// use cito_model::{At, Potential};
+///
+/// struct Pull {
+///     c: f64,
+///     w: f64,
+/// }
+///
+/// impl Potential for Pull {
+///     fn residual_dim(&self) -> usize {
+///         1
+///     }
+///     fn residual(&self, _: At, x: &[f64], l: &mut [f64]) {
+///         l[0] = x[0] - self.c;
+///     }
+///     fn residual_jacobian(&self, _: At, _: &[f64], out: &mut [f64]) {
+///         // ∂l/∂x is 1 × m: only the first coordinate counts.
+///         out.fill(0.0);
+///         out[0] = 1.0;
+///     }
+///     fn residual_curvature(&self, _: At, _: &[f64], _: &[f64], out: &mut [f64]) {
+///         out.fill(0.0);
+///     }
+///     fn value(&self, _: At, l: &[f64]) -> f64 {
+///         0.5 * self.w * l[0] * l[0]
+///     }
+///     fn gradient(&self, _: At, l: &[f64], out: &mut [f64]) {
+///         out[0] = self.w * l[0];
+///     }
+///     fn hessian(&self, _: At, _: &[f64], out: &mut [f64]) {
+///         out[0] = self.w;
+///     }
+///     fn residual_is_affine(&self) -> bool {
+///         true
+///     }
+///     fn value_is_quadratic(&self) -> bool {
+///         true
+///     }
+/// }
+///
+/// let p = Pull { c: 1.0, w: 4.0 };
+/// let at = At { step: 1, t: 1.0 };
+/// let mut l = [0.0];
+/// p.residual(at, &[1.5, -3.0], &mut l);
+/// assert_eq!(p.value(at, &l), 0.5);
+/// // A quadratic V has a constant Σ_ν: the default of `sigma_nu_is_constant` follows.
+/// assert!(p.sigma_nu_is_constant());
+/// // The block methods come with the trait (two points, structure of arrays).
+/// let mut v = [0.0; 2];
+/// p.value_block(at, 2, &[1.5, 0.0, -3.0, 7.0], 2, &mut v);
+/// assert_eq!(v, [0.5, 2.0]);
+/// ```
 pub trait Potential: Send + Sync {
     /// Residual dimension `n`.
     fn residual_dim(&self) -> usize;
@@ -176,6 +280,27 @@ pub trait Potential: Send + Sync {
     fn gradient(&self, at: At, l: &[f64], out: &mut [f64]);
     /// `∇²_l V(t, l)`, `n × n` row-major.
     fn hessian(&self, at: At, l: &[f64], out: &mut [f64]);
+    /// Whether the residual `l(t, x)` is affine in `x`: `∂l/∂x` does not depend on
+    /// `x` and the curvature `C` is zero. The default claims nothing (`false`); a
+    /// `true` must hold at every `t` and `x`.
+    fn residual_is_affine(&self) -> bool {
+        false
+    }
+    /// Whether `V(t, l)` is quadratic in `l` (`V = ½ lᵀ Σ_ν⁻¹ l` up to terms of
+    /// lower degree): `∇²_l V` does not depend on `l`. With an affine residual and an
+    /// affine drift the update is the Kalman filter's and exact (MODEL.md §5). The
+    /// default claims nothing (`false`).
+    fn value_is_quadratic(&self) -> bool {
+        false
+    }
+    /// Whether `Σ_ν = (∇²_l V)⁻¹` at the linearisation point does not depend on the
+    /// state (it may depend on `t`), as the closed-loop reference needs (MODEL.md §5).
+    /// The default is [`value_is_quadratic`](Self::value_is_quadratic): the Hessian of
+    /// a quadratic `V` is the same at every `l`, so it implies this; anything else
+    /// claims nothing.
+    fn sigma_nu_is_constant(&self) -> bool {
+        self.value_is_quadratic()
+    }
     /// `out_i = V(t, l(t, x_i))` for `n` paths in structure-of-arrays layout
     /// (`+∞` outside the domain). `m` is the state dimension.
     fn value_block(&self, at: At, m: usize, xs: &[f64], n: usize, out: &mut [f64]) {
@@ -329,9 +454,18 @@ pub struct ModelSpec {
 }
 
 impl ModelSpec {
-    /// A spec with `B = R = I` and control names `u_<state>`; panics only on
-    /// programmer error (inconsistent lengths). Use the scenario loader for user
-    /// input: it reports errors instead.
+    /// A spec with `B = R = I` and the state names as control names, checked: at
+    /// least one state name, `Δt` finite and positive, `t_0` finite, `x̂_0` of
+    /// length `m` and finite, `P_0` and `Q` `m × m`, symmetric and positive definite.
+    ///
+    /// ```
+    /// use cito_model::{ModelError, ModelSpec};
+    /// let spec = ModelSpec::new(vec!["x".into()], 0.1, 0.0, 10, vec![1.0], vec![1.0], vec![0.5])?;
+    /// assert_eq!(spec.time(10), 1.0);
+    /// let bad = ModelSpec::new(vec!["x".into()], 0.0, 0.0, 10, vec![1.0], vec![1.0], vec![0.5]);
+    /// assert!(matches!(bad, Err(ModelError::NotPositive { .. })));
+    /// # Ok::<(), ModelError>(())
+    /// ```
     pub fn new(
         state_names: Vec<String>,
         dt: f64,
@@ -340,11 +474,16 @@ impl ModelSpec {
         mean0: Vec<f64>,
         cov0: Vec<f64>,
         q: Vec<f64>,
-    ) -> Self {
+    ) -> Result<Self, ModelError> {
         let m = state_names.len();
-        assert!(mean0.len() == m && cov0.len() == m * m && q.len() == m * m);
-        let q_chol = crate::dense::cholesky_lower(&q, m).expect("Q must be positive definite");
-        ModelSpec {
+        check_dim("state_names.len()", m, 1)?;
+        check_positive("dt", dt)?;
+        check_finite("t0", t0)?;
+        check_len("mean0", &mean0, m)?;
+        check_all_finite("mean0", &mean0)?;
+        check_spd("cov0", &cov0, m)?;
+        let q_chol = check_spd("q", &q, m)?;
+        Ok(ModelSpec {
             control_names: state_names.clone(),
             state_names,
             dt,
@@ -356,7 +495,7 @@ impl ModelSpec {
             q_chol,
             b: crate::dense::identity(m),
             r: crate::dense::identity(m),
-        }
+        })
     }
 
     /// State dimension `m`.
@@ -384,6 +523,46 @@ impl ModelSpec {
 }
 
 /// A constrained Ito process: a drift, an optional potential and the fixed data.
+///
+/// [`ItoModel`] composes any drift and potential by reference; a user type can also
+/// own its parts. For example a damped scalar process pulled towards `c`:
+///
+/// ```
+/// use cito_model::drift::Affine;
+/// use cito_model::potential::{QuadraticTarget, Target};
+/// use cito_model::{Model, ModelError, ModelSpec};
+///
+/// struct Pulled {
+///     spec: ModelSpec,
+///     drift: Affine,
+///     pull: QuadraticTarget,
+/// }
+///
+/// impl Model for Pulled {
+///     type Drift = Affine;
+///     type Potential = QuadraticTarget;
+///     fn spec(&self) -> &ModelSpec {
+///         &self.spec
+///     }
+///     fn drift(&self) -> &Affine {
+///         &self.drift
+///     }
+///     fn potential(&self) -> Option<&QuadraticTarget> {
+///         Some(&self.pull)
+///     }
+/// }
+///
+/// let model = Pulled {
+///     spec: ModelSpec::new(vec!["x".into()], 0.1, 0.0, 50, vec![0.0], vec![1.0], vec![0.2])?,
+///     drift: Affine::new(vec![-0.5], vec![0.0])?,
+///     pull: QuadraticTarget::new(Target::Constant(vec![1.0]), vec![10.0])?,
+/// };
+/// assert_eq!(model.spec().dim(), 1);
+/// // An affine drift and a quadratic potential of an affine residual: the moment
+/// // equations are exact for this model.
+/// assert!(model.is_linear_gaussian());
+/// # Ok::<(), ModelError>(())
+/// ```
 pub trait Model: Send + Sync {
     /// The drift type.
     type Drift: Drift;
@@ -395,6 +574,16 @@ pub trait Model: Send + Sync {
     fn drift(&self) -> &Self::Drift;
     /// The potential, if the process is constrained.
     fn potential(&self) -> Option<&Self::Potential>;
+    /// Whether the model is linear-Gaussian, from the properties its parts report:
+    /// an affine drift, and no potential or a quadratic `V` of an affine residual with
+    /// constant `Σ_ν`. Then the Gaussian difference equations, `log Z` and the
+    /// backward recursion are exact (MODEL.md §5).
+    fn is_linear_gaussian(&self) -> bool {
+        self.drift().is_affine()
+            && self.potential().is_none_or(|p| {
+                p.residual_is_affine() && p.value_is_quadratic() && p.sigma_nu_is_constant()
+            })
+    }
 }
 
 /// The plain composition of a spec, a drift and an optional potential, by reference.

@@ -131,7 +131,8 @@ fn affine_jacobian() {
     let d = Affine::new(
         vec![-0.5, 0.2, 0.1, 0.3, -0.4, 0.0, 0.0, 0.7, -1.0],
         vec![0.1, -0.2, 0.3],
-    );
+    )
+    .unwrap();
     check_drift(&d, 1.0, &[0.3, -0.7, 1.1]);
 }
 
@@ -141,7 +142,8 @@ fn quadratic_target_derivatives() {
     let p = QuadraticTarget::new(
         Target::Constant(vec![0.2, -0.1]),
         vec![1000.0, 50.0, 50.0, 10000.0],
-    );
+    )
+    .unwrap();
     check_potential(&p, 2, at, &[0.5, 0.4]);
     let p = QuadraticTarget::new(
         Target::Tanh {
@@ -150,7 +152,8 @@ fn quadratic_target_derivatives() {
             center: 2500.0,
         },
         vec![3.0, 0.5, 0.5, 2.0],
-    );
+    )
+    .unwrap();
     check_potential(
         &p,
         2,
@@ -164,7 +167,7 @@ fn quadratic_target_derivatives() {
 
 #[test]
 fn log_barrier_derivatives() {
-    let p = LogBarrier::new(vec![10.0, 10.0]);
+    let p = LogBarrier::new(vec![10.0, 10.0]).unwrap();
     check_potential(&p, 2, At { step: 1, t: 1.0 }, &[0.5, 1.7]);
     assert_eq!(
         p.value(At { step: 1, t: 1.0 }, &[0.5, -1e-9]),
@@ -182,7 +185,8 @@ fn double_well_derivatives() {
             center: 2500.0,
         },
         vec![1000.0, 0.0, 0.0, 1000.0],
-    );
+    )
+    .unwrap();
     for x in [[0.5, 0.4], [-0.3, 0.05], [0.01, -0.6]] {
         check_potential(
             &p,
@@ -201,33 +205,40 @@ fn observation_potentials_derivatives() {
     let at = At { step: 1, t: 1.0 };
     let w = vec![400.0, 0.0, 0.0, 10000.0];
     let y = vec![f64::NAN, f64::NAN, 3.4, 0.1];
-    let p = Observation::new(RangeBearing::new(2, [-3.0, 0.0]), w.clone(), y.clone());
+    let p = Observation::new(
+        RangeBearing::new(2, [-3.0, 0.0]).unwrap(),
+        w.clone(),
+        y.clone(),
+    )
+    .unwrap();
     for x in [[0.5, 0.4], [-1.0, 1.5], [0.2, -2.0]] {
         check_potential(&p, 2, at, &x);
     }
     let p = Observation::new(
-        Ranges::new(3, vec![[-3.0, 0.0], [0.0, 4.0]]),
+        Ranges::new(3, vec![[-3.0, 0.0], [0.0, 4.0]]).unwrap(),
         w.clone(),
         y.clone(),
-    );
+    )
+    .unwrap();
     check_potential(&p, 3, at, &[0.5, 0.4, 9.0]);
     let p = Observation::new(
-        LinearMeasurement::new(2, 3, vec![1.0, 0.0, 0.5, 0.0, 2.0, -1.0]),
+        LinearMeasurement::new(2, 3, vec![1.0, 0.0, 0.5, 0.0, 2.0, -1.0]).unwrap(),
         w,
         y,
-    );
+    )
+    .unwrap();
     check_potential(&p, 3, at, &[0.5, 0.4, -0.2]);
 }
 
 #[test]
 fn bearing_residual_is_wrapped() {
     // Observed bearing just below +π, predicted just above −π: the residual is small.
-    let h = RangeBearing::new(2, [0.0, 0.0]);
+    let h = RangeBearing::new(2, [0.0, 0.0]).unwrap();
     let mut hx = [0.0; 2];
     let x = [-1.0, -1e-3];
     h.eval(&x, &mut hx);
     let y = vec![0.0, 0.0, 1.0, std::f64::consts::PI - 1e-3];
-    let p = Observation::new(h, vec![1.0, 0.0, 0.0, 1.0], y);
+    let p = Observation::new(h, vec![1.0, 0.0, 0.0, 1.0], y).unwrap();
     let mut l = [0.0; 2];
     p.residual(At { step: 1, t: 1.0 }, &x, &mut l);
     assert!(

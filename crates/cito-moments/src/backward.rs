@@ -62,8 +62,8 @@
 //! use cito_model::{ItoModel, ModelSpec, NoPotential, drift::Affine, terminal::GaussianForm};
 //! use cito_moments::{UpdateForm, backward_trajectory, trajectory};
 //! // 1-D free process x' = 0.5 x + ε, ε ~ N(0, 0.5): C_0(x) = E[x_1 | x_0 = x] = 0.5 x.
-//! let spec = ModelSpec::new(vec!["x".into()], 1.0, 0.0, 1, vec![1.0], vec![1.0], vec![0.5]);
-//! let drift = Affine::new(vec![-0.5], vec![0.0]);
+//! let spec = ModelSpec::new(vec!["x".into()], 1.0, 0.0, 1, vec![1.0], vec![1.0], vec![0.5]).unwrap();
+//! let drift = Affine::new(vec![-0.5], vec![0.0]).unwrap();
 //! let model = ItoModel::<_, NoPotential> { spec: &spec, drift: &drift, potential: None };
 //! let rows = trajectory(&model, UpdateForm::CounterTerm, false).unwrap();
 //! let mut coord = GaussianForm::constant(1, 0.0);

@@ -42,8 +42,8 @@
 //! ```
 //! use cito_model::{ItoModel, ModelSpec, NoPotential, drift::Affine};
 //! use cito_moments::{Gaussian, predict};
-//! let spec = ModelSpec::new(vec!["x".into()], 1.0, 0.0, 10, vec![1.0], vec![1.0], vec![0.5]);
-//! let drift = Affine::new(vec![-0.5], vec![0.0]);
+//! let spec = ModelSpec::new(vec!["x".into()], 1.0, 0.0, 10, vec![1.0], vec![1.0], vec![0.5]).unwrap();
+//! let drift = Affine::new(vec![-0.5], vec![0.0]).unwrap();
 //! let model = ItoModel::<_, NoPotential> { spec: &spec, drift: &drift, potential: None };
 //! let p = predict(&model, 0, &Gaussian::initial(&spec)).unwrap();
 //! assert_eq!(p.state.mean[0], 0.5);                 // 1 − 0.5 · 1

@@ -132,9 +132,10 @@ fn log_z_equals_quadrature_in_one_dimension() {
             vec![mean],
             vec![p_pred],
             vec![1.0],
-        );
-        let pot = QuadraticTarget::new(Target::Constant(vec![d]), vec![1.0 / sigma_nu]);
-        let drift = cito_model::drift::Affine::new(vec![0.0], vec![0.0]);
+        )
+        .unwrap();
+        let pot = QuadraticTarget::new(Target::Constant(vec![d]), vec![1.0 / sigma_nu]).unwrap();
+        let drift = cito_model::drift::Affine::new(vec![0.0], vec![0.0]).unwrap();
         let model = ItoModel {
             spec: &spec,
             drift: &drift,
@@ -187,9 +188,10 @@ fn log_z_is_well_conditioned_when_the_prior_is_wide() {
         vec![0.0],
         vec![1e6],
         vec![1.0],
-    );
-    let pot = QuadraticTarget::new(Target::Constant(vec![1.0]), vec![1e4]);
-    let drift = cito_model::drift::Affine::new(vec![0.0], vec![0.0]);
+    )
+    .unwrap();
+    let pot = QuadraticTarget::new(Target::Constant(vec![1.0]), vec![1e4]).unwrap();
+    let drift = cito_model::drift::Affine::new(vec![0.0], vec![0.0]).unwrap();
     let model = ItoModel {
         spec: &spec,
         drift: &drift,

@@ -81,5 +81,33 @@ fn bench_std_libm(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_block, bench_scalar, bench_std_libm);
+/// Reference point: `rand_distr`'s ziggurat `StandardNormal` on one xoshiro256++
+/// stream (fast, but its draws depend on how many words each rejection consumed, so
+/// it cannot give per-path streams independent of the packing).
+fn bench_rand_distr(c: &mut Criterion) {
+    use rand_distr::{Distribution, StandardNormal};
+    let mut g = c.benchmark_group("rand_distr_ziggurat");
+    for &(n, m) in &[(4096usize, 2usize), (4096, 4)] {
+        let mut rng = cito_paths::scalar_stream(SEED, 0, 0);
+        let mut out = vec![0.0; n * m];
+        g.throughput(Throughput::Elements((n * m) as u64));
+        g.bench_function(format!("n{n}_m{m}"), |b| {
+            b.iter(|| {
+                for z in out.iter_mut() {
+                    *z = StandardNormal.sample(&mut rng);
+                }
+                black_box(&out);
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(
+    benches,
+    bench_block,
+    bench_scalar,
+    bench_std_libm,
+    bench_rand_distr
+);
 criterion_main!(benches);

@@ -31,7 +31,8 @@
 //! }
 //! ```
 //!
-//! Stream states come from SplitMix64 started at a mix of `(seed, domain, index)`:
+//! Stream states come from SplitMix64 ([`splitmix64`], the workspace's one copy)
+//! started at a mix of `(seed, domain, index)`:
 //! injective in `index` for a given `(seed, domain)`, never the all-zero state, and
 //! spread pseudo-randomly over the 2^256 − 1 period, so streams do not overlap in
 //! practice.
@@ -110,7 +111,7 @@ pub use math::box_muller;
 pub use normals::{BlockNormals, PathNormals};
 pub use stream::{
     DOMAIN_AUX, DOMAIN_EXPECT, DOMAIN_INITIAL, DOMAIN_PATHS, DOMAIN_RESAMPLE, scalar_stream,
-    stream_state,
+    splitmix64, stream_state,
 };
 
 /// SIMD width of [`BlockNormals`]: paths per group of xoshiro256++ states.

@@ -29,6 +29,20 @@ const fn mix13(mut z: u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// SplitMix64 (Steele, Lea & Flood; Vigna's `splitmix64.c`) as a function: the output
+/// of the generator whose state before the step is `x`, i.e. `mix13(x + γ)` with
+/// `γ = 0x9E37_79B9_7F4A_7C15`. A bijection of `u64`.
+///
+/// This is the workspace's one SplitMix64: [`stream_state`] is built on it (its key is
+/// `mix13(splitmix64(seed) ^ …)` and its four words are `splitmix64` of four
+/// consecutive SplitMix64 states), and other crates use it to derive seeds (e.g.
+/// `cito-validate`'s replicate seeds). `splitmix64(0) = 0xE220_A839_7B1D_CDAF`, the
+/// first output of `splitmix64.c` seeded with 0.
+#[inline]
+pub const fn splitmix64(x: u64) -> u64 {
+    mix13(x.wrapping_add(GAMMA))
+}
+
 /// MurmurHash3's 64-bit finaliser; a second, unrelated bijection of `u64`.
 #[inline]
 const fn fmix64(mut z: u64) -> u64 {
@@ -55,12 +69,12 @@ const fn fmix64(mut z: u64) -> u64 {
 /// * the all-zero state (invalid for xoshiro) is unreachable: the four words are
 ///   `mix13` of four distinct inputs, and `mix13` is a bijection with a single preimage of 0.
 pub fn stream_state(seed: u64, domain: u64, index: u64) -> [u64; 4] {
-    let key = mix13(mix13(seed.wrapping_add(GAMMA)) ^ fmix64(domain.wrapping_add(GAMMA << 1)));
+    let key = mix13(splitmix64(seed) ^ fmix64(domain.wrapping_add(GAMMA << 1)));
     let mut x = key ^ fmix64(index);
     let mut s = [0u64; 4];
     for w in &mut s {
+        *w = splitmix64(x);
         x = x.wrapping_add(GAMMA);
-        *w = mix13(x);
     }
     s
 }
@@ -165,5 +179,24 @@ mod tests {
         }
         assert_eq!(mix13(0), 0);
         assert_eq!(fmix64(0), 0);
+    }
+
+    #[test]
+    fn splitmix64_is_the_reference_generator() {
+        // Vigna's splitmix64.c seeded with 0 (and rand_core's `seed_from_u64` state
+        // expansion): first outputs 0xE220A8397B1DCDAF, 0x6E789E6AA1B965F4.
+        assert_eq!(splitmix64(0), 0xE220_A839_7B1D_CDAF);
+        assert_eq!(splitmix64(0x9E37_79B9_7F4A_7C15), 0x6E78_9E6A_A1B9_65F4);
+        // The former open-coded form of the key and words.
+        let (seed, index) = (12_345u64, 678u64);
+        let key =
+            mix13(mix13(seed.wrapping_add(GAMMA)) ^ fmix64(DOMAIN_AUX.wrapping_add(GAMMA << 1)));
+        let mut x = key ^ fmix64(index);
+        let mut s = [0u64; 4];
+        for w in &mut s {
+            x = x.wrapping_add(GAMMA);
+            *w = mix13(x);
+        }
+        assert_eq!(stream_state(seed, DOMAIN_AUX, index), s);
     }
 }

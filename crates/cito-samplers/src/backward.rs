@@ -29,14 +29,7 @@ use cito_paths::{BlockNormals, DOMAIN_EXPECT};
 /// Stream index of the first path of start point `j`: `j · 2⁴⁰`.
 pub const START_STRIDE: u64 = 1 << 40;
 
-/// Where the paths of a backward expectation start.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Start<'a> {
-    /// Every path at this point.
-    Point(&'a [f64]),
-    /// Each path at its own `x₀ ~ N(x̂₀, P₀)` (the first draw of its stream).
-    Drawn,
-}
+pub use crate::em::Start;
 
 /// Mean and variance of values `yᵢ = sᵢ e^{aᵢ}` given as `(aᵢ, sᵢ)`, all relative to
 /// the largest `e^{aᵢ}` seen (`y = e^{log_scale} · v`), plus `ln Σ wᵢ` and `ln Σ wᵢ²`
@@ -220,7 +213,7 @@ pub fn expect_block<M: Model>(
         }
         if let Some(pot) = model.potential() {
             pot.value_block(spec.at(k + 1), m, &x, n, &mut v);
-            crate::weighted::reweight_max(&mut log_w, &v, spec.dt);
+            crate::kernels::reweight_max(&mut log_w, &v, spec.dt);
         }
     }
     let mut log_abs = vec![0.0; n];

@@ -28,7 +28,8 @@ use crate::kernels::{
     Dims, Dynamic, cholesky_in_place, cholesky_solve, mul, mul_t, packed_index, split_cols,
     split_cols_mut,
 };
-use crate::{BlockRange, FailureKind, SampleError, StepStats};
+use crate::{BlockRange, BlockReport, FailureKind, Reference, SampleError, Sampler, SamplerInfo};
+use cito_model::dense::add_lower_times;
 use cito_model::traits::LinearizationMut;
 use cito_model::{Drift, Model, ModelSpec, Potential};
 use cito_paths::BlockNormals;
@@ -78,6 +79,68 @@ impl Scratch {
             p: v(m * m),
             u: v(p),
             eps: v(m),
+        }
+    }
+}
+
+/// The closed-loop sampler (its per-run constants: the control map and the start).
+#[derive(Debug, Clone)]
+pub struct ClosedLoop {
+    setup: ClosedLoopSetup,
+}
+
+/// Its registration.
+pub static INFO: SamplerInfo = SamplerInfo {
+    name: "closed-loop",
+    about: "each path carries its own covariance and control input (the paper's figures)",
+    reference: Reference::ClosedLoop,
+    interacting: false,
+    control: true,
+};
+
+impl ClosedLoop {
+    /// Checks that the model has a potential and precomputes the control map.
+    /// `drawn`: start paths from `N(x̂₀, P₀)` instead of at `x̂₀`.
+    pub fn new<M: Model>(model: &M, drawn: bool) -> Result<Self, SampleError> {
+        Ok(ClosedLoop {
+            setup: ClosedLoopSetup::new(model, drawn)?,
+        })
+    }
+
+    /// The per-run constants.
+    pub fn setup(&self) -> &ClosedLoopSetup {
+        &self.setup
+    }
+}
+
+impl<M: Model> Sampler<M> for ClosedLoop {
+    type Block = ClosedLoopBlock;
+
+    fn info(&self) -> &'static SamplerInfo {
+        &INFO
+    }
+
+    fn init(&self, model: &M, range: BlockRange) -> ClosedLoopBlock {
+        ClosedLoopBlock::init(model, &self.setup, range)
+    }
+
+    fn step(
+        &self,
+        model: &M,
+        b: &mut ClosedLoopBlock,
+        k: usize,
+        strict: bool,
+    ) -> Result<(), SampleError> {
+        b.step(model, &self.setup, k, strict)
+    }
+
+    /// The live paths' states and, after the first step, their controls.
+    fn report<'a>(&self, b: &'a ClosedLoopBlock, k: usize) -> BlockReport<'a> {
+        BlockReport {
+            live: (b.n_failed > 0).then_some(&b.live[..]),
+            control: (k > 0).then_some(&b.u[..]),
+            n_failed: b.n_failed,
+            ..BlockReport::states(b.range, b.m, &b.x)
         }
     }
 }
@@ -744,9 +807,9 @@ impl ClosedLoopBlock {
         let p = spec.control_dim();
         let mut normals = BlockNormals::new(range.seed, range.first_path, n);
         let start = if setup.drawn {
-            crate::backward::Start::Drawn
+            crate::em::Start::Drawn
         } else {
-            crate::backward::Start::Point(&spec.mean0)
+            crate::em::Start::Point(&spec.mean0)
         };
         let (x, eps) = crate::em::start_states(spec, &mut normals, start, n);
         let packed = m * (m + 1) / 2;
@@ -927,13 +990,8 @@ impl ClosedLoopBlock {
                 // Draw x ← x̂⁺ + chol(P⁺) ε.
                 s.a[..m * m].copy_from_slice(&s.p[..m * m]);
                 if cholesky_in_place(&mut s.a[..m * m], m) {
-                    for a in 0..m {
-                        let mut acc = s.xu[a];
-                        for b in 0..=a {
-                            acc += s.a[a * m + b] * s.eps[b];
-                        }
-                        s.x[a] = acc;
-                    }
+                    s.x[..m].copy_from_slice(&s.xu[..m]);
+                    add_lower_times(&mut s.x, &s.a, 1.0, &s.eps, m, 1);
                     if !s.x[..m].iter().all(|v| v.is_finite()) {
                         result = Err(FailureKind::NonFinite);
                     }
@@ -967,22 +1025,6 @@ impl ClosedLoopBlock {
             }
         }
         Ok(())
-    }
-
-    /// Adds the live paths' states and (after the first step) controls to `stats`.
-    pub fn observe(&self, stats: &mut StepStats, with_control: bool) {
-        let live = (self.n_failed > 0).then_some(&self.live[..]);
-        let n = self.range.n;
-        stats.x.push_block(&self.x, n, None, live);
-        if with_control && let Some(u) = &mut stats.u {
-            u.push_block(&self.u, n, None, live);
-        }
-        stats.n_failed += self.n_failed;
-    }
-
-    /// States, controls (coordinate-major) and the live mask.
-    pub fn states(&self) -> (&[f64], &[f64], &[bool]) {
-        (&self.x, &self.u, &self.live)
     }
 
     /// The path covariance of block-local path `i` (`m × m`, row-major).

@@ -1,24 +1,16 @@
 //! The Euler–Maruyama step (stnc_02) over a structure-of-arrays block, shared by the
 //! free and the weighted samplers: `x ← x + f(t_k, x) Δt + L ε √Δt`.
 
-use crate::backward::Start;
 use cito_model::{Drift, ModelSpec};
 use cito_paths::BlockNormals;
 
-/// `x += s · L e` for every path: `L` lower triangular `m × m` row-major, `e` the
-/// block's normals (coordinate-major, like `x`).
-pub(crate) fn add_lower_times(x: &mut [f64], l: &[f64], s: f64, e: &[f64], m: usize, n: usize) {
-    for c in 0..m {
-        let xc = &mut x[c * n..(c + 1) * n];
-        for j in 0..=c {
-            let a = l[c * m + j] * s;
-            if a != 0.0 {
-                for (x, e) in xc.iter_mut().zip(&e[j * n..(j + 1) * n]) {
-                    *x += a * e;
-                }
-            }
-        }
-    }
+/// Where the paths start: at one point, or drawn.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Start<'a> {
+    /// Every path at this point.
+    Point(&'a [f64]),
+    /// Each path at its own `x₀ ~ N(x̂₀, P₀)` (the first draw of its stream).
+    Drawn,
 }
 
 /// One step `k → k + 1` of the process for the `n` paths in `x`
@@ -90,7 +82,7 @@ pub(crate) fn draw_initial(spec: &ModelSpec, x: &mut [f64], eps: &[f64], n: usiz
     for c in 0..m {
         x[c * n..(c + 1) * n].fill(spec.mean0[c]);
     }
-    add_lower_times(x, &l0, 1.0, eps, m, n);
+    cito_model::dense::add_lower_times(x, &l0, 1.0, eps, m, n);
 }
 
 /// Marks paths with a non-finite coordinate as failed; returns the newly failed

@@ -6,9 +6,52 @@
 //! exact when `f` is affine.
 
 use crate::em::{euler_maruyama, initial_block, mark_non_finite, noise_factor};
-use crate::{BlockRange, FailureKind, SampleError, StepStats};
+use crate::{BlockRange, BlockReport, FailureKind, Reference, SampleError, Sampler, SamplerInfo};
 use cito_model::Model;
 use cito_paths::BlockNormals;
+
+/// The free sampler.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Free;
+
+/// Its registration.
+pub static INFO: SamplerInfo = SamplerInfo {
+    name: "free",
+    about: "the plain process (stnc_02), x₀ ~ N(x̂₀, P₀)",
+    reference: Reference::Prediction,
+    interacting: false,
+    control: false,
+};
+
+impl<M: Model> Sampler<M> for Free {
+    type Block = FreeBlock;
+
+    fn info(&self) -> &'static SamplerInfo {
+        &INFO
+    }
+
+    fn init(&self, model: &M, range: BlockRange) -> FreeBlock {
+        FreeBlock::init(model, range)
+    }
+
+    fn step(
+        &self,
+        model: &M,
+        b: &mut FreeBlock,
+        k: usize,
+        strict: bool,
+    ) -> Result<(), SampleError> {
+        b.step(model, k, strict)
+    }
+
+    fn report<'a>(&self, b: &'a FreeBlock, _k: usize) -> BlockReport<'a> {
+        BlockReport {
+            live: (b.n_failed > 0).then_some(&b.live[..]),
+            n_failed: b.n_failed,
+            ..BlockReport::states(b.range, b.m, &b.x)
+        }
+    }
+}
 
 /// One block of free paths.
 #[derive(Debug, Clone)]
@@ -71,22 +114,5 @@ impl FreeBlock {
             }
         }
         Ok(())
-    }
-
-    /// Adds the current states to `stats`.
-    pub fn observe(&self, stats: &mut StepStats) {
-        let live = (self.n_failed > 0).then_some(&self.live[..]);
-        stats.x.push_block(&self.x, self.range.n, None, live);
-        stats.n_failed += self.n_failed;
-    }
-
-    /// The states (coordinate-major) and the live mask.
-    pub fn states(&self) -> (&[f64], &[bool]) {
-        (&self.x, &self.live)
-    }
-
-    /// The block's path range.
-    pub fn range(&self) -> BlockRange {
-        self.range
     }
 }

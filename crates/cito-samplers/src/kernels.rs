@@ -86,33 +86,8 @@ pub fn mul_t(a: &[f64], b: &[f64], c: &mut [f64], r: usize, s: usize, t: usize) 
     }
 }
 
-/// In-place lower Cholesky factor of the symmetric `n × n` matrix `a` (the upper
-/// triangle is set to 0). Returns `false` if `a` is not positive definite.
-#[inline(always)]
-pub fn cholesky_in_place(a: &mut [f64], n: usize) -> bool {
-    for j in 0..n {
-        let mut d = a[j * n + j];
-        for k in 0..j {
-            d -= a[j * n + k] * a[j * n + k];
-        }
-        if d.is_nan() || d <= 0.0 || d.is_infinite() {
-            return false;
-        }
-        let d = d.sqrt();
-        a[j * n + j] = d;
-        for i in (j + 1)..n {
-            let mut s = a[i * n + j];
-            for k in 0..j {
-                s -= a[i * n + k] * a[j * n + k];
-            }
-            a[i * n + j] = s / d;
-        }
-        for i in 0..j {
-            a[i * n + j] = 0.0;
-        }
-    }
-    true
-}
+/// In-place lower Cholesky factor (one home: `cito_model::dense`).
+pub use cito_model::dense::cholesky_in_place;
 
 /// Solves `(L Lᵀ) X = B` in place for `B` `n × t` (`L` from [`cholesky_in_place`]).
 #[inline(always)]
@@ -188,51 +163,67 @@ pub fn inclusive_prefix(w: &[f64], cum: &mut [f64]) -> f64 {
     s
 }
 
-/// `eˣ` for `x ≤ 0` (larger `x` is clamped to 0), branch-free so that a loop over a
-/// slice vectorises, with no libm call, so it gives the same bits on every target.
-///
-/// Cody–Waite reduction `x = k ln 2 + r`, `|r| ≤ ½ ln 2` (fdlibm's two-part `ln 2`,
-/// `k ln2_hi` exact), the degree-12 Taylor polynomial of `eʳ` (truncation
-/// `< r¹³/13! ≈ 1.7e-16`), and the scale `2ᵏ` applied as two powers of two so that
-/// the subnormal range comes out right. NaN, `−∞` and `x < −745.2` give `+0`.
-#[inline(always)]
-pub fn exp_nonpos(x: f64) -> f64 {
-    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
-    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
-    // 1.5 · 2⁵²: adding it puts a small integer-valued float into the low mantissa bits.
-    const SHIFTER: f64 = 6_755_399_441_055_744.0;
-    // 1/j!, j = 12 down to 0.
-    const P: [f64; 13] = [
-        2.087_675_698_786_81e-9,
-        2.505_210_838_544_172e-8,
-        2.755_731_922_398_589e-7,
-        2.755_731_922_398_589_3e-6,
-        2.480_158_730_158_73e-5,
-        1.984_126_984_126_984e-4,
-        1.388_888_888_888_889e-3,
-        8.333_333_333_333_333e-3,
-        4.166_666_666_666_666_4e-2,
-        1.666_666_666_666_666_6e-1,
-        0.5,
-        1.0,
-        1.0,
-    ];
-    let keep = x >= -745.2; // false for NaN and −∞
-    #[allow(clippy::manual_clamp)] // `max` maps NaN to −746, `clamp` would keep it
-    let x = x.max(-746.0).min(0.0);
-    let kf = (x * std::f64::consts::LOG2_E).round_ties_even();
-    let r = (x - kf * LN2_HI) - kf * LN2_LO;
-    let mut p = P[0];
-    for c in &P[1..] {
-        p = p * r + c;
+/// `eˣ` for `x ≤ 0`, branch-free (one home: `cito_stats::logscale`; the degree-12
+/// variant, which the weighted sampler's weights have always used).
+pub use cito_stats::exp_nonpos_deg12 as exp_nonpos;
+
+/// Independent accumulator lanes of the weight reductions below (they vectorise and
+/// keep a fixed summation order).
+const LANES: usize = 8;
+
+/// `log_w −= V Δt` (`−∞` where `V` is `+∞`, outside the domain, or NaN, a non-finite
+/// state), and the largest new log-weight with the count of `−∞` ones, in one pass
+/// (lane-wise, so it vectorises).
+pub fn reweight_max(log_w: &mut [f64], v: &[f64], dt: f64) -> (f64, u64) {
+    let v = &v[..log_w.len()];
+    let mut max = [f64::NEG_INFINITY; LANES];
+    let mut dead = [0u64; LANES];
+    let mut lc = log_w.chunks_exact_mut(LANES);
+    let mut vc = v.chunks_exact(LANES);
+    for (lw, v) in (&mut lc).zip(&mut vc) {
+        for l in 0..LANES {
+            let x = if v[l].is_finite() {
+                lw[l] - v[l] * dt
+            } else {
+                f64::NEG_INFINITY
+            };
+            lw[l] = x;
+            max[l] = if x > max[l] { x } else { max[l] };
+            dead[l] += u64::from(x == f64::NEG_INFINITY);
+        }
     }
-    let k = ((kf + SHIFTER).to_bits() as i64).wrapping_sub(SHIFTER.to_bits() as i64);
-    let k1 = k >> 1;
-    let k2 = k - k1;
-    let s1 = f64::from_bits(((k1 + 1023) as u64) << 52);
-    let s2 = f64::from_bits(((k2 + 1023) as u64) << 52);
-    let v = (p * s1) * s2;
-    if keep { v } else { 0.0 }
+    let mut lmax = max.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b));
+    let mut killed: u64 = dead.iter().sum();
+    for (lw, v) in lc.into_remainder().iter_mut().zip(vc.remainder()) {
+        *lw = if v.is_finite() {
+            *lw - v * dt
+        } else {
+            f64::NEG_INFINITY
+        };
+        lmax = lmax.max(*lw);
+        killed += u64::from(*lw == f64::NEG_INFINITY);
+    }
+    (lmax, killed)
+}
+
+/// The largest log-weight and the count of `−∞` ones (lane-wise, so it vectorises).
+pub fn max_and_dead(log_w: &[f64]) -> (f64, u64) {
+    let mut max = [f64::NEG_INFINITY; LANES];
+    let mut dead = [0u64; LANES];
+    let mut chunks = log_w.chunks_exact(LANES);
+    for ch in &mut chunks {
+        for l in 0..LANES {
+            max[l] = if ch[l] > max[l] { ch[l] } else { max[l] };
+            dead[l] += u64::from(ch[l] == f64::NEG_INFINITY);
+        }
+    }
+    let mut lmax = max.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b));
+    let mut killed: u64 = dead.iter().sum();
+    for &lw in chunks.remainder() {
+        lmax = lmax.max(lw);
+        killed += u64::from(lw == f64::NEG_INFINITY);
+    }
+    (lmax, killed)
 }
 
 #[cfg(test)]

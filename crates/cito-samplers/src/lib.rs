@@ -1,10 +1,12 @@
 //! # cito-samplers
 //!
-//! The three Monte Carlo samplers of MODEL.md §4, each as `init` + `step` over one
-//! block of paths in structure-of-arrays layout (`x[c * n + i]` is coordinate `c` of
-//! path `i`). A sampler knows nothing of threads or of other blocks: the engine
-//! (`cito-engine`) owns the loop, runs blocks in parallel and merges their
-//! statistics in block order.
+//! The three Monte Carlo samplers of MODEL.md §4, each an implementation of the one
+//! [`Sampler`] trait (`init` + `step` + `report` over one block of paths in
+//! structure-of-arrays layout, `x[c * n + i]` is coordinate `c` of path `i`). A
+//! sampler knows nothing of threads or of other blocks: the engine (`cito-engine`)
+//! owns the loop, runs blocks in parallel and merges their statistics in block order.
+//! A new sampler is one file here implementing [`Sampler`], plus its registration in
+//! `cito-engine`'s `registry.rs`.
 //!
 //! * [`free`] — the plain process (stnc_02), `x₀ ~ N(x̂₀, P₀)`.
 //! * [`weighted`] — the weighted distribution as a Feynman–Kac particle system: the
@@ -28,9 +30,11 @@ pub mod closed_loop;
 mod em;
 pub mod free;
 pub mod kernels;
+mod sampler;
 pub mod weighted;
 
-use cito_stats::WeightedMoments;
+pub use em::Start;
+pub use sampler::{BlockReport, Particles, Reference, Sampler, SamplerInfo, Weights};
 
 /// A contiguous range of paths `[first_path, first_path + n)` of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -86,41 +90,6 @@ pub enum SampleError {
         "the closed-loop sampler needs a potential: without one each path's covariance only grows and the paths blow up"
     )]
     NoPotential,
-}
-
-/// The statistics of one step of one block (or of several, merged).
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct StepStats {
-    /// (Weighted) moments of the live paths' states.
-    pub x: WeightedMoments,
-    /// Moments of the control inputs (closed-loop only).
-    pub u: Option<WeightedMoments>,
-    /// Paths failed (free, closed-loop: so far; weighted: killed in this step).
-    pub n_failed: u64,
-    /// `ln Σ wᵢ` of the incoming weights (weighted only; `−∞` otherwise).
-    pub log_w_in: f64,
-}
-
-impl StepStats {
-    /// An empty accumulator for dimension `m` (with control statistics of dimension `p`).
-    pub fn new(m: usize, p: Option<usize>) -> Self {
-        StepStats {
-            x: WeightedMoments::new(m),
-            u: p.map(WeightedMoments::new),
-            n_failed: 0,
-            log_w_in: f64::NEG_INFINITY,
-        }
-    }
-
-    /// Adds `other` (the next block in order) to `self`.
-    pub fn merge(&mut self, other: &StepStats) {
-        self.x.merge(&other.x);
-        if let (Some(a), Some(b)) = (&mut self.u, &other.u) {
-            a.merge(b);
-        }
-        self.n_failed += other.n_failed;
-        self.log_w_in = log_add_exp(self.log_w_in, other.log_w_in);
-    }
 }
 
 /// `ln(eᵃ + eᵇ)`, exact for `−∞` arguments.

@@ -21,14 +21,73 @@
 //! rather than recomputed.
 
 use crate::em::{euler_maruyama, initial_block, noise_factor};
-use crate::kernels::{exp_nonpos, inclusive_prefix};
-use crate::{BlockRange, SampleError, StepStats};
+use crate::kernels::{exp_nonpos, inclusive_prefix, max_and_dead, reweight_max};
+use crate::{
+    BlockRange, BlockReport, Particles, Reference, SampleError, Sampler, SamplerInfo, Weights,
+};
 use cito_model::{Model, Potential};
 use cito_paths::BlockNormals;
 
-/// Independent accumulator lanes of the reductions below (they vectorise and keep a
-/// fixed summation order).
-const LANES: usize = 8;
+/// The weighted sampler (bootstrap proposal: the free process).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Weighted;
+
+/// Its registration.
+pub static INFO: SamplerInfo = SamplerInfo {
+    name: "weighted",
+    about: "the weighted distribution as a Feynman–Kac particle system (resampled globally)",
+    reference: Reference::Weighted,
+    interacting: true,
+    control: false,
+};
+
+impl<M: Model> Sampler<M> for Weighted {
+    type Block = WeightedBlock;
+
+    fn info(&self) -> &'static SamplerInfo {
+        &INFO
+    }
+
+    fn init(&self, model: &M, range: BlockRange) -> WeightedBlock {
+        WeightedBlock::init(model, range)
+    }
+
+    /// Killing is never an error, so `strict` does not apply here.
+    fn step(&self, model: &M, b: &mut WeightedBlock, k: usize, _: bool) -> Result<(), SampleError> {
+        b.step(model, k)
+    }
+
+    fn report<'a>(&self, b: &'a WeightedBlock, _k: usize) -> BlockReport<'a> {
+        let (linear, cumulative, log_max) = b.linear_weights();
+        BlockReport {
+            weights: Some(Weights {
+                linear,
+                cumulative,
+                log_max,
+                log: &b.log_w,
+                log_sum_in: b.log_w_in,
+            }),
+            n_failed: b.killed,
+            ..BlockReport::states(b.range, b.m, &b.x)
+        }
+    }
+
+    fn particles_mut<'a>(&self, b: &'a mut WeightedBlock) -> Option<&'a mut dyn Particles> {
+        Some(b)
+    }
+}
+
+impl Particles for WeightedBlock {
+    fn take_spare(&mut self) -> Vec<f64> {
+        WeightedBlock::take_spare(self)
+    }
+    fn install(&mut self, x_new: Vec<f64>) {
+        WeightedBlock::install(self, x_new)
+    }
+    fn shift_log_weights(&mut self, shift: f64) {
+        WeightedBlock::shift_log_weights(self, shift)
+    }
+}
 
 /// One block of weighted particles.
 ///
@@ -158,18 +217,6 @@ impl WeightedBlock {
         }
     }
 
-    /// Adds the reweighted particles to `stats`; `n_failed` counts the particles of
-    /// weight zero at this step (killed now or earlier and not yet resampled away).
-    pub fn observe(&self, stats: &mut StepStats) {
-        if self.log_w_max.is_finite() {
-            stats
-                .x
-                .push_block_scaled(&self.x, self.range.n, &self.w, self.log_w_max);
-        }
-        stats.n_failed += self.killed;
-        stats.log_w_in = crate::log_add_exp(stats.log_w_in, self.log_w_in);
-    }
-
     /// Log-weights of the particles.
     pub fn log_weights(&self) -> &[f64] {
         &self.log_w
@@ -247,59 +294,4 @@ impl WeightedBlock {
     pub fn dim(&self) -> usize {
         self.m
     }
-}
-
-/// `log_w −= V Δt` (`−∞` where `V` is `+∞`, outside the domain, or NaN, a non-finite
-/// state), and the largest new log-weight with the count of `−∞` ones, in one pass
-/// (lane-wise, so it vectorises).
-pub(crate) fn reweight_max(log_w: &mut [f64], v: &[f64], dt: f64) -> (f64, u64) {
-    let v = &v[..log_w.len()];
-    let mut max = [f64::NEG_INFINITY; LANES];
-    let mut dead = [0u64; LANES];
-    let mut lc = log_w.chunks_exact_mut(LANES);
-    let mut vc = v.chunks_exact(LANES);
-    for (lw, v) in (&mut lc).zip(&mut vc) {
-        for l in 0..LANES {
-            let x = if v[l].is_finite() {
-                lw[l] - v[l] * dt
-            } else {
-                f64::NEG_INFINITY
-            };
-            lw[l] = x;
-            max[l] = if x > max[l] { x } else { max[l] };
-            dead[l] += u64::from(x == f64::NEG_INFINITY);
-        }
-    }
-    let mut lmax = max.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b));
-    let mut killed: u64 = dead.iter().sum();
-    for (lw, v) in lc.into_remainder().iter_mut().zip(vc.remainder()) {
-        *lw = if v.is_finite() {
-            *lw - v * dt
-        } else {
-            f64::NEG_INFINITY
-        };
-        lmax = lmax.max(*lw);
-        killed += u64::from(*lw == f64::NEG_INFINITY);
-    }
-    (lmax, killed)
-}
-
-/// The largest log-weight and the count of `−∞` ones (lane-wise, so it vectorises).
-fn max_and_dead(log_w: &[f64]) -> (f64, u64) {
-    let mut max = [f64::NEG_INFINITY; LANES];
-    let mut dead = [0u64; LANES];
-    let mut chunks = log_w.chunks_exact(LANES);
-    for ch in &mut chunks {
-        for l in 0..LANES {
-            max[l] = if ch[l] > max[l] { ch[l] } else { max[l] };
-            dead[l] += u64::from(ch[l] == f64::NEG_INFINITY);
-        }
-    }
-    let mut lmax = max.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b));
-    let mut killed: u64 = dead.iter().sum();
-    for &lw in chunks.remainder() {
-        lmax = lmax.max(lw);
-        killed += u64::from(lw == f64::NEG_INFINITY);
-    }
-    (lmax, killed)
 }

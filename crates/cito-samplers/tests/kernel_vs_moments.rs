@@ -201,13 +201,15 @@ fn three_dimensional_affine_quadratic_matches_reference() {
         vec![0.1, -0.2, 0.3],
         vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
         q,
-    );
+    )
+    .unwrap();
     let drift = Affine::new(
         vec![-0.3, 0.1, 0.0, -0.05, -0.2, 0.15, 0.02, 0.0, -0.4],
         vec![0.01, -0.02, 0.005],
-    );
+    )
+    .unwrap();
     let w = vec![50.0, 10.0, 0.0, 10.0, 80.0, -5.0, 0.0, -5.0, 20.0];
-    let pot = QuadraticTarget::new(Target::Constant(vec![0.4, 0.0, -0.3]), w);
+    let pot = QuadraticTarget::new(Target::Constant(vec![0.4, 0.0, -0.3]), w).unwrap();
     let model = ItoModel {
         spec: &spec,
         drift: &drift,
@@ -283,11 +285,13 @@ fn two_dimensional_variants_match_reference() {
             vec![0.5, 0.5],
             vec![1.0, 0.0, 0.0, 1.0],
             vec![2e-3, 5e-4, 5e-4, 1e-3],
-        );
+        )
+        .unwrap();
         let quad = QuadraticTarget::new(
             Target::Constant(vec![0.2, -0.1]),
             vec![800.0, 150.0, 150.0, 3000.0],
-        );
+        )
+        .unwrap();
         let well = DoubleWell::new(
             Target::Tanh {
                 scale: vec![0.2, 0.3],
@@ -295,8 +299,9 @@ fn two_dimensional_variants_match_reference() {
                 center: 50.0,
             },
             vec![1000.0, 0.0, 0.0, 400.0],
-        );
-        let barrier = LogBarrier::new(vec![10.0, 4.0]);
+        )
+        .unwrap();
+        let barrier = LogBarrier::new(vec![10.0, 4.0]).unwrap();
         let skewed = Skewed {
             c: [1.0, 0.4, -0.3, 0.9],
             d: [0.1, 0.2],

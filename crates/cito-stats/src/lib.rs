@@ -4,6 +4,10 @@
 //! * [`moments`]: [`WeightedMoments`], a mergeable,
 //!   numerically stable (Welford / Chan et al.) accumulator of weighted means and
 //!   covariances of `m`-dimensional states, with log-scale weights.
+//! * [`quantiles`]: [`MarginalHistogram`], mergeable per-coordinate histograms on fixed
+//!   ranges (with underflow and overflow mass) for marginal quantiles.
+//! * [`logscale`]: the branch-free `exp` of non-positive arguments
+//!   ([`exp_nonpos`], [`exp_nonpos_deg12`]) that turns log-weights into linear weights.
 //! * [`resample`]: systematic, stratified, multinomial and residual resampling written
 //!   as chunk-wise pure functions, so that a parallel caller gets the same ancestors
 //!   whatever the thread count.
@@ -12,8 +16,12 @@
 //! the same per-chunk generators, give bit-identical results.
 #![warn(missing_docs)]
 
+pub mod logscale;
 pub mod moments;
+pub mod quantiles;
 pub mod resample;
 
+pub use logscale::{exp_nonpos, exp_nonpos_deg12};
 pub use moments::{BlockWeights, WeightedMoments};
+pub use quantiles::{HistogramError, MarginalHistogram};
 pub use resample::Resampler;

@@ -1,5 +1,7 @@
 //! Tests of `cito_stats::resample`.
 
+// SplitMix64 derives the per-(seed, rep, chunk) seeds.
+use cito_paths::splitmix64 as mix;
 use cito_stats::resample::{
     Resampler, ancestors_chunk, apply_count_offset, apply_offset, chunk_cumulative, chunk_offsets,
     chunk_sum, count_offsets, offspring_counts, resample_all, residual_ancestors_chunk,
@@ -12,14 +14,6 @@ use statrs::distribution::{ContinuousCDF, Normal};
 use std::convert::Infallible;
 
 type Xo = Xoshiro256PlusPlus;
-
-/// splitmix64 finaliser, to derive per-(seed, rep, chunk) seeds.
-fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
 
 fn chunk_rng(seed: u64, rep: u64, chunk: usize) -> Xo {
     Xo::seed_from_u64(mix(mix(mix(seed) ^ rep) ^ chunk as u64))

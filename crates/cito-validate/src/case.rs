@@ -11,8 +11,11 @@ use crate::stats::{
     Closure, TestValue, closure_cov, closure_mean, componentwise_t, cov_lr, gaussian_cov_se,
     hotelling, mean_chi2, t_test,
 };
-use cito_engine::{EngineError, Progress, RunConfig, RunOutput, SamplerKind, Silent, StepSummary};
-use cito_model::{Model, ModelVisitor, Scenario};
+use cito_engine::SamplerInfo;
+use cito_engine::{EngineError, Progress, RunConfig, RunOutput, Silent, StepSummary};
+use cito_model::{Model, ModelSpec, ModelVisitor, Scenario};
+/// SplitMix64 (a bijection of `u64`), re-exported from its home in `cito-paths`.
+pub use cito_paths::splitmix64;
 use cito_stats::Resampler;
 
 /// Default number of replicate ensembles of the weighted sampler.
@@ -27,7 +30,7 @@ pub struct CaseSpec {
     /// A label, e.g. `linear-target/weighted`.
     pub name: String,
     /// The sampler.
-    pub sampler: SamplerKind,
+    pub sampler: &'static SamplerInfo,
     /// Paths per ensemble (per replicate for the weighted sampler).
     pub paths: u64,
     /// The seed (the weighted sampler's replicates derive theirs from it).
@@ -53,7 +56,12 @@ pub struct CaseSpec {
 impl CaseSpec {
     /// A case with the defaults: `R = 20`, every step, no perturbation, the engine's
     /// block size and resampling settings.
-    pub fn new(name: impl Into<String>, sampler: SamplerKind, paths: u64, seed: u64) -> Self {
+    pub fn new(
+        name: impl Into<String>,
+        sampler: &'static SamplerInfo,
+        paths: u64,
+        seed: u64,
+    ) -> Self {
         let d = RunConfig::new(sampler, paths, seed);
         CaseSpec {
             name: name.into(),
@@ -73,7 +81,7 @@ impl CaseSpec {
 
     /// The number of independent ensembles this case runs.
     pub fn ensembles(&self) -> usize {
-        if self.sampler == SamplerKind::Weighted {
+        if self.sampler.interacting {
             self.replicates
         } else {
             1
@@ -82,7 +90,7 @@ impl CaseSpec {
 
     /// The engine configuration of ensemble `r`.
     pub fn run_config(&self, r: usize) -> RunConfig {
-        let seed = if self.sampler == SamplerKind::Weighted {
+        let seed = if self.sampler.interacting {
             replicate_seed(self.seed, r)
         } else {
             self.seed
@@ -95,14 +103,6 @@ impl CaseSpec {
             ..RunConfig::new(self.sampler, self.paths, seed)
         }
     }
-}
-
-/// SplitMix64's finaliser: a bijection of `u64`.
-pub fn splitmix64(x: u64) -> u64 {
-    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
 }
 
 /// The seed of replicate `r` of a weighted case with seed `seed`:
@@ -272,7 +272,7 @@ fn check_spec(spec: &CaseSpec) -> Result<(), ValidateError> {
     if spec.every == 0 {
         return bad("--every must be at least 1".into());
     }
-    if spec.sampler == SamplerKind::Weighted && spec.replicates < 2 {
+    if spec.sampler.interacting && spec.replicates < 2 {
         return bad(format!(
             "--replicates must be at least 2, found {}",
             spec.replicates
@@ -322,6 +322,51 @@ pub fn run_case_with(
     let refs = reference(scenario, spec.sampler, spec.closed_loop_drawn)?;
     let runs = run_ensembles(scenario, spec, progress)?;
     Ok(evaluate(scenario, spec, &refs, &runs))
+}
+
+/// Runs a case on any model (a user's own [`Model`] implementation): the reference
+/// from [`crate::reference_of`], exactness from [`crate::inexact_reason_of`], the
+/// ensembles through the engine. The model is run as given: `spec.perturb` must be
+/// the identity (perturbations rebuild built-in scenarios).
+pub fn run_case_of<M: Model>(
+    model: &M,
+    name: &str,
+    spec: &CaseSpec,
+    progress: &dyn Progress,
+) -> Result<CaseResult, ValidateError> {
+    check_spec(spec)?;
+    if spec.perturb != Perturbation::none() {
+        return Err(ValidateError::Config(format!(
+            "case `{}`: perturbations apply to scenarios; build the perturbed model yourself",
+            spec.name
+        )));
+    }
+    let refs =
+        crate::reference_of(model, spec.sampler, spec.closed_loop_drawn).map_err(|error| {
+            ValidateError::Moments {
+                scenario: name.to_string(),
+                error,
+            }
+        })?;
+    let runs = (0..spec.ensembles())
+        .map(|r| {
+            cito_engine::run(model, &spec.run_config(r), progress)
+                .map(|o| o.steps)
+                .map_err(|error| ValidateError::Engine {
+                    case: spec.name.clone(),
+                    error,
+                })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let inexact = crate::inexact_reason_of(model, spec.sampler, "user");
+    Ok(evaluate_with(
+        name,
+        model.spec(),
+        inexact,
+        spec,
+        &refs,
+        &runs,
+    ))
 }
 
 fn record(
@@ -377,13 +422,26 @@ pub fn evaluate(
     runs: &[Vec<StepSummary>],
 ) -> CaseResult {
     let inexact = inexact_reason(scenario, spec.sampler);
+    evaluate_with(&scenario.name, &scenario.spec, inexact, spec, refs, runs)
+}
+
+/// [`evaluate`] for any model: its name, its spec and why its reference is inexact
+/// (`None`: exact; see [`crate::inexact_reason_of`]).
+pub fn evaluate_with(
+    name: &str,
+    model_spec: &ModelSpec,
+    inexact: Option<String>,
+    spec: &CaseSpec,
+    refs: &[RefStep],
+    runs: &[Vec<StepSummary>],
+) -> CaseResult {
     let tested = inexact.is_none() || spec.expect_exact;
-    let steps = scenario.spec.steps;
-    let m = scenario.spec.dim();
+    let steps = model_spec.steps;
+    let m = model_spec.dim();
     let mut records = Vec::new();
     for k in checked_steps(steps, spec.every) {
         let r = &refs[k];
-        if spec.sampler == SamplerKind::Weighted {
+        if spec.sampler.interacting {
             weighted_step(k, m, r, runs, tested, &mut records);
         } else {
             independent_step(&runs[0][k], m, r, spec.sampler, tested, &mut records);
@@ -391,7 +449,7 @@ pub fn evaluate(
     }
     CaseResult {
         spec: spec.clone(),
-        scenario_name: scenario.name.clone(),
+        scenario_name: name.to_string(),
         steps,
         inexact,
         tested,
@@ -403,7 +461,7 @@ fn independent_step(
     s: &StepSummary,
     m: usize,
     r: &RefStep,
-    sampler: SamplerKind,
+    sampler: &'static SamplerInfo,
     tested: bool,
     out: &mut Vec<StatRecord>,
 ) {
@@ -419,7 +477,7 @@ fn independent_step(
         if let Some(t) = cov_lr(n, cov, &r.cov, m) {
             out.push(record(Statistic::CovLr, s, t, np, ess));
         }
-        if sampler == SamplerKind::ClosedLoop
+        if sampler.control
             && let (Some(um), Some(rum), Some(ruc)) = (&s.u_mean, &r.u_mean, &r.u_cov)
             && let Some(t) = mean_chi2(n, um, rum, ruc)
         {

@@ -40,12 +40,12 @@ pub mod suite;
 
 pub use case::{
     CaseResult, CaseSpec, DEFAULT_ALPHA, DEFAULT_REPLICATES, StatRecord, Statistic, checked_steps,
-    evaluate, replicate_seed, run_case, run_case_with, run_ensembles,
+    evaluate, evaluate_with, replicate_seed, run_case, run_case_of, run_case_with, run_ensembles,
 };
 pub use family::{StatSummary, ValidationRun, Verdict, finish, summarize};
 pub use holm::holm;
 pub use perturb::{Knob, Perturbation};
-pub use reference::{RefStep, inexact_reason, reference};
+pub use reference::{RefStep, inexact_reason, inexact_reason_of, reference, reference_of};
 pub use suite::{Suite, SuiteCase};
 
 use std::path::PathBuf;

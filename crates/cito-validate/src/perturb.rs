@@ -170,10 +170,10 @@ fn scale(s: &mut Scenario, knob: Knob, f: f64) -> Result<(), ValidateError> {
         }
         Knob::Drift => {
             s.drift = match &s.drift {
-                BuiltinDrift::Affine(a) => BuiltinDrift::Affine(Affine::new(
-                    a.a().iter().map(|v| v * f).collect(),
-                    a.b().to_vec(),
-                )),
+                BuiltinDrift::Affine(a) => BuiltinDrift::Affine(
+                    Affine::new(a.a().iter().map(|v| v * f).collect(), a.b().to_vec())
+                        .map_err(|e| bad(&e.to_string()))?,
+                ),
                 BuiltinDrift::LimitCycle(l) => BuiltinDrift::LimitCycle(LimitCycle {
                     rate: l.rate * f,
                     ..l.clone()
@@ -185,18 +185,20 @@ fn scale(s: &mut Scenario, knob: Knob, f: f64) -> Result<(), ValidateError> {
             let wf = if target { 1.0 } else { 1.0 / f };
             let tf = if target { f } else { 1.0 };
             s.potential = Some(match &s.potential {
-                Some(BuiltinPotential::QuadraticTarget(p)) => {
-                    BuiltinPotential::QuadraticTarget(QuadraticTarget::new(
+                Some(BuiltinPotential::QuadraticTarget(p)) => BuiltinPotential::QuadraticTarget(
+                    QuadraticTarget::new(
                         scale_target(p.target(), tf),
                         p.weight().iter().map(|v| v * wf).collect(),
-                    ))
-                }
-                Some(BuiltinPotential::DoubleWell(p)) => {
-                    BuiltinPotential::DoubleWell(DoubleWell::new(
+                    )
+                    .map_err(|e| bad(&e.to_string()))?,
+                ),
+                Some(BuiltinPotential::DoubleWell(p)) => BuiltinPotential::DoubleWell(
+                    DoubleWell::new(
                         scale_target(p.target(), tf),
                         p.weight().iter().map(|v| v * wf).collect(),
-                    ))
-                }
+                    )
+                    .map_err(|e| bad(&e.to_string()))?,
+                ),
                 _ => {
                     return Err(bad(&format!(
                         "it needs a quadratic-target or double-well potential, the scenario has `{}`",

@@ -27,7 +27,8 @@ use crate::dist::{
 use crate::linalg::{Whitening, sym_eigen};
 use crate::perturb::Perturbation;
 use crate::reference::{RefStep, reference};
-use cito_engine::{SamplerKind, Silent};
+use cito_engine::SamplerInfo;
+use cito_engine::Silent;
 use cito_model::Scenario;
 
 /// The variance inflation `κ = N Var(m̂) / σ²` of the weighted sampler's mean.
@@ -204,7 +205,7 @@ fn smallest_n(target: f64, power: impl Fn(f64) -> f64) -> Option<u64> {
 /// `alpha`. `kappa` is the weighted sampler's variance inflation (ignored otherwise).
 pub fn detect(
     scenario: &Scenario,
-    sampler: SamplerKind,
+    sampler: &'static SamplerInfo,
     closed_loop_drawn: bool,
     perturb: &Perturbation,
     power: f64,
@@ -217,7 +218,7 @@ pub fn detect(
     let r1 = reference(&perturb.apply(scenario)?, sampler, closed_loop_drawn)?;
     let m = scenario.spec.dim();
     let steps = scenario.spec.steps;
-    let weighted = sampler == SamplerKind::Weighted;
+    let weighted = sampler.interacting;
     let rf = replicates as f64;
     // Per statistic: (max per-path noncentrality, its step, df1, df2).
     let mut best: Vec<(Statistic, f64, usize, f64, Option<f64>)> = Vec::new();
@@ -275,7 +276,7 @@ pub fn detect(
                 n_tests += 1;
                 note(Statistic::CovLr, lr, k, dcov, None);
             }
-            if sampler == SamplerKind::ClosedLoop
+            if sampler.control
                 && let (Some(um0), Some(uc0), Some(um1)) = (&a.u_mean, &a.u_cov, &b.u_mean)
             {
                 let du: Vec<f64> = um1.iter().zip(um0).map(|(x, y)| x - y).collect();

@@ -26,7 +26,7 @@
 
 use crate::ValidateError;
 use crate::perturb::Perturbation;
-use cito_engine::SamplerKind;
+use cito_engine::SamplerInfo;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
@@ -76,7 +76,7 @@ pub struct SuiteCase {
     /// The scenario file, resolved against the suite's directory.
     pub scenario: PathBuf,
     /// The sampler.
-    pub sampler: SamplerKind,
+    pub sampler: &'static SamplerInfo,
     /// Paths per ensemble.
     pub paths: Option<u64>,
     /// Seed.
@@ -142,9 +142,7 @@ impl Suite {
         let mut cases = Vec::with_capacity(raw.case.len());
         for (i, c) in raw.case.into_iter().enumerate() {
             let field = |f: &str| format!("case[{i}].{f}");
-            let sampler: SamplerKind = c
-                .sampler
-                .parse()
+            let sampler: &'static SamplerInfo = cito_engine::registry::find(&c.sampler)
                 .map_err(|e: String| err(format!("field `{}`: {e}", field("sampler"))))?;
             let perturb = match &c.perturb {
                 None => None,

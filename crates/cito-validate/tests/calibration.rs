@@ -5,7 +5,7 @@
 
 mod common;
 
-use cito_engine::SamplerKind;
+use cito_engine::registry::{CLOSED_LOOP, FREE, WEIGHTED};
 use cito_validate::Statistic;
 use common::{ks_uniform_p, raw_p, runs, scenario, size, spec};
 
@@ -17,7 +17,7 @@ const ALPHA: f64 = 0.01;
 #[test]
 fn free_is_calibrated() {
     let s = scenario("linear-free.toml", 30);
-    let r = runs(&[(&s, spec(SamplerKind::Free, 1000, None))], 0..200, ALPHA);
+    let r = runs(&[(&s, spec(FREE, 1000, None))], 0..200, ALPHA);
     let cal = size(&r);
     assert!(cal.contains(ALPHA), "{cal:?}");
     for stat in [Statistic::MeanChi2, Statistic::CovLr] {
@@ -31,11 +31,7 @@ fn free_is_calibrated() {
 #[test]
 fn free_rejects_a_wrong_drift() {
     let s = scenario("linear-free.toml", 30);
-    let r = runs(
-        &[(&s, spec(SamplerKind::Free, 1000, Some("drift=1.2")))],
-        0..20,
-        ALPHA,
-    );
+    let r = runs(&[(&s, spec(FREE, 1000, Some("drift=1.2")))], 0..20, ALPHA);
     assert_eq!(size(&r).rejections, 20);
 }
 
@@ -45,11 +41,7 @@ fn free_rejects_a_wrong_drift() {
 #[test]
 fn weighted_is_calibrated() {
     let s = scenario("linear-target.toml", 20);
-    let r = runs(
-        &[(&s, spec(SamplerKind::Weighted, 500, None))],
-        0..100,
-        ALPHA,
-    );
+    let r = runs(&[(&s, spec(WEIGHTED, 500, None))], 0..100, ALPHA);
     let cal = size(&r);
     assert!(cal.contains(ALPHA), "{cal:?}");
     for stat in [
@@ -67,11 +59,7 @@ fn weighted_is_calibrated() {
 #[test]
 fn weighted_rejects_a_wrong_q() {
     let s = scenario("linear-target.toml", 20);
-    let r = runs(
-        &[(&s, spec(SamplerKind::Weighted, 500, Some("q=1.5")))],
-        0..10,
-        ALPHA,
-    );
+    let r = runs(&[(&s, spec(WEIGHTED, 500, Some("q=1.5")))], 0..10, ALPHA);
     assert_eq!(size(&r).rejections, 10);
 }
 
@@ -82,11 +70,7 @@ fn weighted_rejects_a_wrong_q() {
 #[test]
 fn closed_loop_is_calibrated() {
     let s = scenario("linear-target.toml", 30);
-    let r = runs(
-        &[(&s, spec(SamplerKind::ClosedLoop, 1000, None))],
-        0..200,
-        ALPHA,
-    );
+    let r = runs(&[(&s, spec(CLOSED_LOOP, 1000, None))], 0..200, ALPHA);
     let cal = size(&r);
     assert!(cal.contains(ALPHA), "{cal:?}");
     for stat in [
@@ -105,7 +89,7 @@ fn closed_loop_is_calibrated() {
 fn closed_loop_rejects_a_wrong_target() {
     let s = scenario("linear-target.toml", 30);
     let r = runs(
-        &[(&s, spec(SamplerKind::ClosedLoop, 1000, Some("target=1.3")))],
+        &[(&s, spec(CLOSED_LOOP, 1000, Some("target=1.3")))],
         0..10,
         ALPHA,
     );
@@ -118,9 +102,9 @@ fn closed_loop_rejects_a_wrong_target() {
 fn four_d_family_is_calibrated() {
     let s = scenario("linear-4d-target.toml", 20);
     let cases = [
-        (&s, spec(SamplerKind::Free, 1000, None)),
-        (&s, spec(SamplerKind::Weighted, 500, None)),
-        (&s, spec(SamplerKind::ClosedLoop, 1000, None)),
+        (&s, spec(FREE, 1000, None)),
+        (&s, spec(WEIGHTED, 500, None)),
+        (&s, spec(CLOSED_LOOP, 1000, None)),
     ];
     let r = runs(&cases, 0..50, ALPHA);
     let cal = size(&r);
@@ -139,9 +123,9 @@ fn four_d_family_rejects_a_wrong_target() {
     let s = scenario("linear-4d-target.toml", 20);
     let p = Some("target=2");
     let cases = [
-        (&s, spec(SamplerKind::Free, 1000, Some("drift=1.3"))),
-        (&s, spec(SamplerKind::Weighted, 500, p)),
-        (&s, spec(SamplerKind::ClosedLoop, 1000, p)),
+        (&s, spec(FREE, 1000, Some("drift=1.3"))),
+        (&s, spec(WEIGHTED, 500, p)),
+        (&s, spec(CLOSED_LOOP, 1000, p)),
     ];
     let r = runs(&cases, 0..10, ALPHA);
     assert_eq!(size(&r).rejections, 10);

@@ -2,7 +2,7 @@
 
 mod common;
 
-use cito_engine::SamplerKind;
+use cito_engine::registry::FREE;
 use cito_validate::plan::{count_means, detect, half_width_independent};
 use cito_validate::{Perturbation, checked_steps, reference, run_ensembles};
 use common::{runs, scenario, size, spec};
@@ -14,14 +14,14 @@ use common::{runs, scenario, size, spec};
 #[test]
 fn half_width_plan_covers() {
     let s = scenario("linear-free.toml", 100);
-    let refs = reference(&s, SamplerKind::Free, false).unwrap();
+    let refs = reference(&s, FREE, false).unwrap();
     let n_means = count_means(&refs, 100, 1);
     assert_eq!(n_means, 202);
     let (n, z) = half_width_independent(n_means, 0.05, 0.01);
     assert_eq!(n, ((z / 0.05) * (z / 0.05)).ceil() as u64);
     let mut covered = 0;
     for seed in 0..20 {
-        let mut c = spec(SamplerKind::Free, n, None);
+        let mut c = spec(FREE, n, None);
         c.seed = seed;
         let e = run_ensembles(&s, &c, &cito_engine::Silent).unwrap();
         let ok = checked_steps(100, 1).all(|k| {
@@ -45,7 +45,7 @@ fn half_width_plan_covers() {
 fn detection_plan_has_its_power() {
     let s = scenario("linear-free.toml", 1000);
     let p: Perturbation = "drift=1.05".parse().unwrap();
-    let plan = detect(&s, SamplerKind::Free, false, &p, 0.99, 0.01, 1, 20, 1.0).unwrap();
+    let plan = detect(&s, FREE, false, &p, 0.99, 0.01, 1, 20, 1.0).unwrap();
     let n = plan.paths().unwrap();
     assert!(
         plan.paths_independent.unwrap() <= n,
@@ -53,12 +53,8 @@ fn detection_plan_has_its_power() {
         plan.paths_independent
     );
     assert!((1000..100_000).contains(&n), "N = {n}");
-    let r = runs(
-        &[(&s, spec(SamplerKind::Free, n, Some("drift=1.05")))],
-        0..20,
-        0.01,
-    );
+    let r = runs(&[(&s, spec(FREE, n, Some("drift=1.05")))], 0..20, 0.01);
     assert!(size(&r).rejections >= 19, "{:?}", size(&r));
-    let r0 = runs(&[(&s, spec(SamplerKind::Free, n, None))], 0..20, 0.01);
+    let r0 = runs(&[(&s, spec(FREE, n, None))], 0..20, 0.01);
     assert!(size(&r0).rejections <= 2, "{:?}", size(&r0));
 }

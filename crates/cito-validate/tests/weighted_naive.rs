@@ -4,7 +4,8 @@
 
 mod common;
 
-use cito_engine::{SamplerKind, Silent};
+use cito_engine::Silent;
+use cito_engine::registry::WEIGHTED;
 use cito_validate::holm;
 use cito_validate::stats::mean_chi2;
 use cito_validate::{reference, run_ensembles};
@@ -22,8 +23,8 @@ use common::{scenario, spec};
 fn naive_iid_statistic_is_miscalibrated() {
     let steps = 100;
     let s = scenario("linear-target.toml", steps);
-    let refs = reference(&s, SamplerKind::Weighted, false).unwrap();
-    let mut c = spec(SamplerKind::Weighted, 500, None);
+    let refs = reference(&s, WEIGHTED, false).unwrap();
+    let mut c = spec(WEIGHTED, 500, None);
     c.replicates = 100;
     let ensembles = run_ensembles(&s, &c, &Silent).unwrap();
     let n = c.paths as f64;

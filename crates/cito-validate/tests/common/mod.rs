@@ -1,7 +1,7 @@
 //! Helpers of the statistical tests.
 #![allow(dead_code)]
 
-use cito_engine::SamplerKind;
+use cito_engine::SamplerInfo;
 use cito_model::{LoadOptions, Scenario};
 use cito_validate::{
     Calibration, CaseResult, CaseSpec, Perturbation, Statistic, ValidationRun, finish, run_case,
@@ -24,8 +24,8 @@ pub fn scenario(name: &str, steps: usize) -> Scenario {
 }
 
 /// A case with `paths` paths (per replicate), optionally perturbed.
-pub fn spec(sampler: SamplerKind, paths: u64, perturb: Option<&str>) -> CaseSpec {
-    let mut s = CaseSpec::new(sampler.name(), sampler, paths, 0);
+pub fn spec(sampler: &'static SamplerInfo, paths: u64, perturb: Option<&str>) -> CaseSpec {
+    let mut s = CaseSpec::new(sampler.name, sampler, paths, 0);
     if let Some(p) = perturb {
         s.perturb = p.parse::<Perturbation>().unwrap();
     }

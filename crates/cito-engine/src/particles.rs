@@ -1,5 +1,7 @@
-//! The weighted sampler's loop: all blocks step together; statistics are merged in
-//! block order after every step; resampling is global and deterministic.
+//! The loop of particle samplers (weighted): all blocks step together; statistics are
+//! merged in block order after every step; resampling is global and deterministic.
+//! The sampler is any [`Sampler`] that reports [`cito_samplers::Weights`] and hands
+//! out its blocks through [`Sampler::particles_mut`].
 //!
 //! Per step, one parallel pass runs every block's step and its statistics (and first
 //! applies what the previous step left: the normalisation of the log-weights, or the
@@ -20,11 +22,12 @@
 //! Every slot keeps its own noise stream, whatever state it receives.
 
 use crate::paths::PathRecord;
-use crate::{EngineError, Progress, RunConfig, RunOutput, StepSummary, block_ranges};
+use crate::{
+    Collector, EngineError, Progress, RunConfig, RunOutput, StepSummary, block_ranges, moments_of,
+};
 use cito_model::Model;
 use cito_paths::{DOMAIN_RESAMPLE, scalar_stream};
-use cito_samplers::weighted::WeightedBlock;
-use cito_samplers::{BlockRange, StepStats};
+use cito_samplers::{BlockRange, BlockReport, Particles, SampleError, Sampler, Weights};
 use cito_stats::Resampler;
 use cito_stats::resample::{
     ancestors_chunk, apply_count_offset, apply_offset, chunk_cumulative, chunk_offsets,
@@ -45,86 +48,83 @@ struct Workspace {
     spares: Vec<Vec<f64>>,
 }
 
-fn merge_in_order(parts: &[StepStats], m: usize) -> StepStats {
-    let mut total = StepStats::new(m, None);
+/// The accumulators of one step, merged in block order.
+fn merge_in_order<C: Collector>(collector: &C, parts: Vec<C::Acc>, k: usize) -> C::Acc {
+    let mut total = collector.empty(k);
     for p in parts {
-        total.merge(p);
+        collector.merge(&mut total, p);
     }
     total
 }
 
-fn merged_stats(blocks: &[WeightedBlock], m: usize) -> StepStats {
-    let parts: Vec<StepStats> = blocks
-        .par_iter()
-        .map(|b| {
-            let mut s = StepStats::new(m, None);
-            b.observe(&mut s);
-            s
-        })
-        .collect();
-    merge_in_order(&parts, m)
+/// The weights of a particle block's report.
+fn weights<'r>(r: &BlockReport<'r>) -> Weights<'r> {
+    r.weights.expect("a particle sampler reports weights")
 }
 
-fn record_paths(
+/// The block as a particle system.
+fn particles<'a, M: Model, S: Sampler<M>>(
+    sampler: &S,
+    b: &'a mut S::Block,
+) -> &'a mut dyn Particles {
+    sampler
+        .particles_mut(b)
+        .expect("run checked that the sampler is a particle system")
+}
+
+fn record_paths<M: Model, S: Sampler<M>>(
+    sampler: &S,
     records: &mut [Option<PathRecord>],
-    blocks: &[WeightedBlock],
+    blocks: &[S::Block],
     k: usize,
     t: f64,
     last: usize,
-    all_live: &[bool],
 ) {
     for (r, b) in records.iter_mut().zip(blocks) {
         if let Some(r) = r {
-            let n = b.range().n;
-            r.push(
-                k,
-                t,
-                b.states(),
-                None,
-                Some(b.log_weights()),
-                &all_live[..n],
-                n,
-                last,
-            );
+            r.push(k, t, &sampler.report(b, k), last);
         }
     }
 }
 
-pub(crate) fn run<M: Model>(
-    model: &M,
-    cfg: &RunConfig,
-    progress: &dyn Progress,
-) -> Result<RunOutput, EngineError> {
-    run_keep(model, cfg, progress).map(|(out, _)| out)
-}
+/// A run's output and its blocks at the last step.
+pub(crate) type RunWithBlocks<A, B> = (RunOutput<A>, Vec<B>);
 
-/// [`run`], also returning the blocks as they were at the last step: their states and
-/// linear weights are those of the last step's statistics (a resampling of the last
-/// step gathers into the spare buffers only).
-pub(crate) fn run_keep<M: Model>(
+/// Runs the particle sampler, also returning the blocks as they were at the last step:
+/// their states and weights are those of the last step's statistics (a resampling of
+/// the last step gathers into the spare buffers only).
+pub(crate) fn run<M: Model, S: Sampler<M>, C: Collector>(
     model: &M,
+    sampler: &S,
     cfg: &RunConfig,
+    collector: &C,
     progress: &dyn Progress,
-) -> Result<(RunOutput, Vec<WeightedBlock>), EngineError> {
+) -> Result<RunWithBlocks<C::Acc, S::Block>, EngineError> {
     let spec = model.spec();
     let (m, steps) = (spec.dim(), spec.steps);
     let n_total = cfg.paths as usize;
     if cfg.paths > u32::MAX as u64 {
         return Err(EngineError::Config(format!(
-            "the weighted sampler holds at most {} particles",
+            "the {} sampler holds at most {} particles",
+            sampler.info().name,
             u32::MAX
         )));
     }
     let ranges = block_ranges(cfg);
-    let mut blocks: Vec<WeightedBlock> = ranges
-        .par_iter()
-        .map(|r| WeightedBlock::init(model, *r))
-        .collect();
+    let mut blocks: Vec<S::Block> = ranges.par_iter().map(|r| sampler.init(model, *r)).collect();
+    if sampler.particles_mut(&mut blocks[0]).is_none()
+        || sampler.report(&blocks[0], 0).weights.is_none()
+    {
+        return Err(EngineError::Config(format!(
+            "sampler `{}` says its particles interact but reports no weights or gives no particle handle",
+            sampler.info().name
+        )));
+    }
     let mut records: Vec<Option<PathRecord>> = ranges
         .iter()
         .map(|r| PathRecord::for_block(cfg, *r, m, None, true))
         .collect();
-    let all_live = vec![true; cfg.block];
+    let both = (moments_of(model, sampler.info()), collector);
     let systematic = cfg.resampler == Resampler::Systematic;
     let mut ws = Workspace {
         w: vec![0.0; if systematic { 0 } else { n_total }],
@@ -143,7 +143,16 @@ pub(crate) fn run_keep<M: Model>(
     };
 
     let mut summaries = Vec::with_capacity(steps + 1);
-    let s0 = merged_stats(&blocks, m);
+    let mut collected = Vec::with_capacity(steps + 1);
+    let parts: Vec<_> = blocks
+        .par_iter()
+        .map(|b| {
+            let mut acc = both.empty(0);
+            both.observe(&mut acc, 0, &sampler.report(b, 0));
+            acc
+        })
+        .collect();
+    let (s0, c0) = merge_in_order(&both, parts, 0);
     summaries.push(StepSummary::from_stats(
         0,
         spec.time(0),
@@ -152,25 +161,26 @@ pub(crate) fn run_keep<M: Model>(
         None,
         Some(0.0),
     ));
-    record_paths(&mut records, &blocks, 0, spec.time(0), steps, &all_live);
+    collected.push(c0);
+    record_paths(sampler, &mut records, &blocks, 0, spec.time(0), steps);
     let mut log_z = 0.0;
     // What the previous step left for the blocks, done in the same parallel pass as
     // the next step (the particles were recorded before it, as if in a pass of its
     // own): the normalisation of the log-weights, or the resampled states.
     let mut pending = Pending::None;
     for k in 0..steps {
-        let step_block = |b: &mut WeightedBlock| {
-            b.step(model, k)?;
-            let mut s = StepStats::new(m, None);
-            b.observe(&mut s);
-            Ok(s)
+        let step_block = |b: &mut S::Block| {
+            sampler.step(model, b, k, cfg.strict)?;
+            let mut acc = both.empty(k + 1);
+            both.observe(&mut acc, k + 1, &sampler.report(b, k + 1));
+            Ok(acc)
         };
-        let parts: Result<Vec<StepStats>, cito_samplers::SampleError> = match pending {
+        let parts: Result<Vec<_>, SampleError> = match pending {
             Pending::None => blocks.par_iter_mut().map(step_block).collect(),
             Pending::Shift(shift) => blocks
                 .par_iter_mut()
                 .map(|b| {
-                    b.shift_log_weights(shift);
+                    particles(sampler, b).shift_log_weights(shift);
                     step_block(b)
                 })
                 .collect(),
@@ -178,14 +188,13 @@ pub(crate) fn run_keep<M: Model>(
                 .par_iter_mut()
                 .zip(ws.spares.par_drain(..))
                 .map(|(b, x)| {
-                    b.install(x);
+                    particles(sampler, b).install(x);
                     step_block(b)
                 })
                 .collect(),
         };
-        let parts = parts?;
+        let (s, c) = merge_in_order(&both, parts?, k + 1);
         progress.advance(cfg.paths);
-        let s = merge_in_order(&parts, m);
         if s.x.count() == 0 {
             return Err(EngineError::AllKilled { step: k + 1 });
         }
@@ -205,9 +214,10 @@ pub(crate) fn run_keep<M: Model>(
             Some(log_z_step),
             Some(log_z),
         ));
-        record_paths(&mut records, &blocks, k + 1, t, steps, &all_live);
+        collected.push(c);
+        record_paths(sampler, &mut records, &blocks, k + 1, t, steps);
         pending = if resample {
-            resample_global(&mut blocks, cfg, k + 1, &ranges, &mut ws, m);
+            resample_global(sampler, &mut blocks, cfg, k + 1, &ranges, &mut ws, m);
             Pending::Install
         } else {
             // Normalise (Σ w = 1): ratios are unchanged, the log-weights stay bounded.
@@ -223,6 +233,7 @@ pub(crate) fn run_keep<M: Model>(
     Ok((
         RunOutput {
             steps: summaries,
+            collected,
             paths,
         },
         blocks,
@@ -240,9 +251,10 @@ enum Pending {
 }
 
 /// Resamples all particles: gathers the states of the ancestors into the blocks'
-/// spare buffers (left in `ws.spares`, in block order, for [`WeightedBlock::install`]).
-fn resample_global(
-    blocks: &mut [WeightedBlock],
+/// spare buffers (left in `ws.spares`, in block order, for [`Particles::install`]).
+fn resample_global<M: Model, S: Sampler<M>>(
+    sampler: &S,
+    blocks: &mut [S::Block],
     cfg: &RunConfig,
     step: usize,
     ranges: &[BlockRange],
@@ -252,14 +264,18 @@ fn resample_global(
     let b = cfg.block;
     // The new states are gathered into the blocks' spare buffers.
     ws.spares.clear();
-    ws.spares
-        .extend(blocks.iter_mut().map(|blk| blk.take_spare()));
-    let blocks: &[WeightedBlock] = blocks;
+    ws.spares.extend(
+        blocks
+            .iter_mut()
+            .map(|blk| particles(sampler, blk).take_spare()),
+    );
+    let blocks: Vec<BlockReport<'_>> = blocks.iter().map(|b| sampler.report(b, step)).collect();
+    let blocks = &blocks[..];
     // Linear weights relative to the global maximum, from each block's linear weights
     // (relative to its own maximum) and one factor per block: no `exp` per particle.
     let gmax = blocks
         .iter()
-        .map(|blk| blk.linear_weights().2)
+        .map(|blk| weights(blk).log_max)
         .fold(f64::NEG_INFINITY, f64::max);
     let factor = |lmax: f64| {
         if lmax == f64::NEG_INFINITY {
@@ -279,7 +295,8 @@ fn resample_global(
     ws.w.par_chunks_mut(b)
         .zip(blocks.par_iter())
         .for_each(|(w, blk)| {
-            let (lw, _, lmax) = blk.linear_weights();
+            let wb = weights(blk);
+            let (lw, lmax) = (wb.linear, wb.log_max);
             let f = factor(lmax);
             for (w, l) in w.iter_mut().zip(lw) {
                 *w = l * f;
@@ -372,7 +389,7 @@ fn resample_global(
 /// clamped to the last particle of positive weight; a zero-weight particle
 /// (`S_i = S_{i−1}`) is never drawn.
 fn systematic(
-    blocks: &[WeightedBlock],
+    blocks: &[BlockReport<'_>],
     ranges: &[BlockRange],
     ws: &mut Workspace,
     m: usize,
@@ -383,19 +400,19 @@ fn systematic(
     let n_total = ws.ancestors.len();
     let scale: Vec<f64> = blocks
         .iter()
-        .map(|blk| factor(blk.linear_weights().2))
+        .map(|blk| factor(weights(blk).log_max))
         .collect();
     let totals: Vec<f64> = blocks
         .iter()
         .zip(&scale)
-        .map(|(blk, f)| f * blk.linear_weights().1.last().copied().unwrap_or(0.0))
+        .map(|(blk, f)| f * weights(blk).cumulative.last().copied().unwrap_or(0.0))
         .collect();
     let mut offs = vec![0.0; totals.len()];
     let total = chunk_offsets(&totals, &mut offs);
     let last = (0..blocks.len())
         .rev()
         .find_map(|k| {
-            let (w, _, _) = blocks[k].linear_weights();
+            let w = weights(&blocks[k]).linear;
             (scale[k] > 0.0)
                 .then(|| w.iter().rposition(|&v| v * scale[k] > 0.0))
                 .flatten()
@@ -408,7 +425,7 @@ fn systematic(
         .zip(blocks.par_iter())
         .zip(scale.par_iter().zip(offs.par_iter()))
         .for_each(|((a, blk), (&f, &off))| {
-            first_slots(blk.linear_weights().1, f, off, u, step, n_total, a)
+            first_slots(weights(blk).cumulative, f, off, u, step, n_total, a)
         });
     let first = &ws.first_slot;
     ws.spares
@@ -446,13 +463,20 @@ fn systematic(
 /// `x[c * n + j] = ` coordinate `c` of particle `anc[j]` for non-decreasing ancestors:
 /// the slots are taken in runs that come from one old block, each run a plain
 /// indexed copy per coordinate.
-fn gather_sorted(x: &mut [f64], n: usize, m: usize, anc: &[u32], b: usize, old: &[WeightedBlock]) {
+fn gather_sorted(
+    x: &mut [f64],
+    n: usize,
+    m: usize,
+    anc: &[u32],
+    b: usize,
+    old: &[BlockReport<'_>],
+) {
     let mut j0 = 0;
     while j0 < n {
         let bi = anc[j0] as usize / b;
         let (lo, hi) = (bi * b, (bi + 1) * b);
         let j1 = j0 + anc[j0..n].partition_point(|&a| (a as usize) < hi);
-        let (src, ns) = (old[bi].states(), old[bi].range().n);
+        let (src, ns) = (old[bi].x, old[bi].n());
         for c in 0..m {
             let s = &src[c * ns..(c + 1) * ns];
             let d = &mut x[c * n + j0..c * n + j1];
@@ -492,20 +516,20 @@ fn first_slots(cum: &[f64], f: f64, off: f64, u: f64, step: f64, n: usize, a: &m
 /// The output block being gathered: slot `j` of `x` (coordinate-major, `n` slots)
 /// takes particle `a` of the old population (blocks of `b`) next. The ancestors of a
 /// block mostly come from one or two old blocks, so the current source is cached.
-struct Dest<'a, 'o> {
+struct Dest<'a, 'o, 'r> {
     x: &'a mut [f64],
     n: usize,
     j: usize,
     m: usize,
     b: usize,
-    old: &'o [WeightedBlock],
+    old: &'o [BlockReport<'r>],
     src_block: usize,
     src: &'o [f64],
     src_n: usize,
 }
 
-impl<'a, 'o> Dest<'a, 'o> {
-    fn new(x: &'a mut [f64], n: usize, m: usize, b: usize, old: &'o [WeightedBlock]) -> Self {
+impl<'a, 'o, 'r: 'o> Dest<'a, 'o, 'r> {
+    fn new(x: &'a mut [f64], n: usize, m: usize, b: usize, old: &'o [BlockReport<'r>]) -> Self {
         Dest {
             x,
             n,
@@ -529,8 +553,8 @@ impl<'a, 'o> Dest<'a, 'o> {
         };
         if bi != self.src_block {
             self.src_block = bi;
-            self.src = self.old[bi].states();
-            self.src_n = self.old[bi].range().n;
+            self.src = self.old[bi].x;
+            self.src_n = self.old[bi].n();
         }
         for c in 0..self.m {
             self.x[c * self.n + self.j] = self.src[c * self.src_n + i];

@@ -1,0 +1,83 @@
+//! The default collector: weighted moments of the states (and of the control inputs),
+//! the failed count and the incoming log-weight sum of every step.
+
+use super::Collector;
+use cito_samplers::{BlockReport, log_add_exp};
+use cito_stats::WeightedMoments;
+
+/// The statistics of one step of one block (or of several, merged).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct StepStats {
+    /// (Weighted) moments of the live paths' states.
+    pub x: WeightedMoments,
+    /// Moments of the control inputs (samplers that report them).
+    pub u: Option<WeightedMoments>,
+    /// Paths failed (free, closed-loop: so far; weighted: of weight zero at this step).
+    pub n_failed: u64,
+    /// `ln Σ wᵢ` of the incoming weights (weighted only; `−∞` otherwise).
+    pub log_w_in: f64,
+}
+
+impl StepStats {
+    /// An empty accumulator for dimension `m` (with control statistics of dimension `p`).
+    pub fn new(m: usize, p: Option<usize>) -> Self {
+        StepStats {
+            x: WeightedMoments::new(m),
+            u: p.map(WeightedMoments::new),
+            n_failed: 0,
+            log_w_in: f64::NEG_INFINITY,
+        }
+    }
+
+    /// Adds `other` (the next block in order) to `self`.
+    pub fn merge(&mut self, other: &StepStats) {
+        self.x.merge(&other.x);
+        if let (Some(a), Some(b)) = (&mut self.u, &other.u) {
+            a.merge(b);
+        }
+        self.n_failed += other.n_failed;
+        self.log_w_in = log_add_exp(self.log_w_in, other.log_w_in);
+    }
+
+    /// Adds one block's report.
+    pub fn push(&mut self, r: &BlockReport<'_>) {
+        let n = r.n();
+        match &r.weights {
+            None => {
+                self.x.push_block(r.x, n, None, r.live);
+                if let (Some(u), Some(c)) = (&mut self.u, r.control) {
+                    u.push_block(c, n, None, r.live);
+                }
+            }
+            Some(w) => {
+                if w.log_max.is_finite() {
+                    self.x.push_block_scaled(r.x, n, w.linear, w.log_max);
+                }
+                self.log_w_in = log_add_exp(self.log_w_in, w.log_sum_in);
+            }
+        }
+        self.n_failed += r.n_failed;
+    }
+}
+
+/// The default collector ([`StepStats`] per step).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Moments {
+    /// State dimension.
+    pub m: usize,
+    /// Control dimension, for samplers that report controls.
+    pub control: Option<usize>,
+}
+
+impl Collector for Moments {
+    type Acc = StepStats;
+    fn empty(&self, _: usize) -> StepStats {
+        StepStats::new(self.m, self.control)
+    }
+    fn observe(&self, acc: &mut StepStats, _: usize, report: &BlockReport<'_>) {
+        acc.push(report);
+    }
+    fn merge(&self, acc: &mut StepStats, next: StepStats) {
+        acc.merge(&next);
+    }
+}

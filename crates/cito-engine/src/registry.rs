@@ -1,0 +1,92 @@
+//! The samplers cito knows by name: the one place that maps a name to an
+//! implementation of [`Sampler`]. A new sampler is its file in `cito-samplers` plus
+//! one entry in [`SAMPLERS`] and one arm in [`run`].
+
+use crate::{Collector, EngineError, Progress, RunConfig, RunOutput, run_sampler};
+use cito_model::Model;
+use cito_samplers::closed_loop::ClosedLoop;
+use cito_samplers::free::Free;
+use cito_samplers::weighted::Weighted;
+use cito_samplers::{SamplerInfo, closed_loop, free, weighted};
+
+/// Every registered sampler, in the order `--help` lists them.
+pub static SAMPLERS: [&SamplerInfo; 3] = [&free::INFO, &weighted::INFO, &closed_loop::INFO];
+
+/// The registered sampler of that name.
+pub fn find(name: &str) -> Result<&'static SamplerInfo, String> {
+    SAMPLERS
+        .iter()
+        .copied()
+        .find(|s| s.name == name)
+        .ok_or_else(|| {
+            let names: Vec<&str> = SAMPLERS.iter().map(|s| s.name).collect();
+            format!(
+                "unknown sampler `{name}`; valid names are {}",
+                names.join(", ")
+            )
+        })
+}
+
+/// The registered samplers' names, comma-separated.
+pub fn names() -> String {
+    SAMPLERS
+        .iter()
+        .map(|s| s.name)
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Runs the registered sampler `cfg.sampler` (with the options of `cfg`).
+pub(crate) fn run<M: Model, C: Collector>(
+    model: &M,
+    cfg: &RunConfig,
+    collector: &C,
+    progress: &dyn Progress,
+) -> Result<RunOutput<C::Acc>, EngineError> {
+    match cfg.sampler.name {
+        "free" => run_sampler(model, &Free, cfg, collector, progress),
+        "weighted" => run_sampler(model, &Weighted, cfg, collector, progress),
+        "closed-loop" => {
+            let s = ClosedLoop::new(model, cfg.closed_loop_drawn)?;
+            run_sampler(model, &s, cfg, collector, progress)
+        }
+        other => Err(EngineError::Config(format!(
+            "sampler `{other}` is not registered; run it with cito_engine::run_sampler"
+        ))),
+    }
+}
+
+/// The metadata of the sampler's options in `cfg` (only those it reads).
+pub fn options_metadata(cfg: &RunConfig) -> Vec<(String, String)> {
+    let info = cfg.sampler;
+    if info.interacting {
+        vec![
+            ("cito.resampler".into(), cfg.resampler.to_string()),
+            (
+                "cito.resample_threshold".into(),
+                cfg.resample_threshold.to_string(),
+            ),
+        ]
+    } else if info.name == closed_loop::INFO.name {
+        let start = if cfg.closed_loop_drawn {
+            "drawn"
+        } else {
+            "mean"
+        };
+        vec![("cito.closed_loop_start".into(), start.into())]
+    } else {
+        Vec::new()
+    }
+}
+
+/// The free sampler's registration.
+pub static FREE: &SamplerInfo = &free::INFO;
+/// The weighted sampler's registration.
+pub static WEIGHTED: &SamplerInfo = &weighted::INFO;
+/// The closed-loop sampler's registration.
+pub static CLOSED_LOOP: &SamplerInfo = &closed_loop::INFO;
+
+/// `find` for clap's `value_parser`.
+pub fn parse(name: &str) -> Result<&'static SamplerInfo, String> {
+    find(name)
+}

@@ -1,0 +1,313 @@
+//! The built-in models of a scenario: the [`BuiltinDrift`] and [`BuiltinPotential`]
+//! enums, their construction from the file's `[drift]` and `[potential]` tables, and
+//! the [`ModelVisitor`] through which [`Scenario::visit`] hands them on as one
+//! concrete `M: Model`, so the hot loops never match on an enum.
+
+use super::LoadOptions;
+use super::Scenario;
+use super::fields::{BuildResult, Builder};
+use super::observations::ObservationFile;
+use super::toml_types::{RawDrift, RawMeasurement, RawPotential};
+use crate::dense::spd_inverse_from_cholesky;
+use crate::drift::{Affine, LimitCycle};
+use crate::potential::{
+    DoubleWell, LinearMeasurement, LogBarrier, Measurement, Observation, QuadraticTarget,
+    RangeBearing, Ranges,
+};
+use crate::traits::{Drift, ItoModel, Model, ModelSpec, NoPotential, Potential};
+use std::path::Path;
+
+/// A built-in drift.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BuiltinDrift {
+    /// The paper's limit cycle (eq:07-27).
+    LimitCycle(LimitCycle),
+    /// `A x + b`.
+    Affine(Affine),
+}
+
+/// A built-in potential.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BuiltinPotential {
+    /// `½ (x − d)ᵀ Σ_ν⁻¹ (x − d)`.
+    QuadraticTarget(QuadraticTarget),
+    /// `−aᵀ ln x`.
+    LogBarrier(LogBarrier),
+    /// `½ lᵀ Σ_ν⁻¹ l`, `lₘ = xₘ² − dₘ²`.
+    DoubleWell(DoubleWell),
+    /// EKF with `h = C x`.
+    ObservationLinear(Observation<LinearMeasurement>),
+    /// EKF with range and bearing.
+    ObservationRangeBearing(Observation<RangeBearing>),
+    /// EKF with ranges to beacons.
+    ObservationRanges(Observation<Ranges>),
+}
+
+/// Something to run on a concrete model type: the way to turn a [`Scenario`] with its
+/// built-in enums into a monomorphised `M: Model`, so the hot loops never match on
+/// an enum.
+pub trait ModelVisitor {
+    /// The result.
+    type Output;
+    /// Called once with the scenario's model.
+    fn visit<M: Model>(self, model: &M) -> Self::Output;
+}
+
+impl Scenario {
+    /// The kind of potential as written in the file, or `"none"`.
+    pub fn potential_kind(&self) -> &'static str {
+        match &self.potential {
+            None => "none",
+            Some(BuiltinPotential::QuadraticTarget(_)) => "quadratic-target",
+            Some(BuiltinPotential::LogBarrier(_)) => "log-barrier",
+            Some(BuiltinPotential::DoubleWell(_)) => "double-well",
+            Some(
+                BuiltinPotential::ObservationLinear(_)
+                | BuiltinPotential::ObservationRangeBearing(_)
+                | BuiltinPotential::ObservationRanges(_),
+            ) => "observation",
+        }
+    }
+
+    /// Runs `visitor` on this scenario's model as a concrete type.
+    pub fn visit<V: ModelVisitor>(&self, visitor: V) -> V::Output {
+        match &self.drift {
+            BuiltinDrift::LimitCycle(d) => visit_potential(&self.spec, d, &self.potential, visitor),
+            BuiltinDrift::Affine(d) => visit_potential(&self.spec, d, &self.potential, visitor),
+        }
+    }
+
+    /// Evaluates the measurement `h(x)` of an observation potential (used to generate
+    /// observations); `None` for other potentials.
+    pub fn measure(&self, x: &[f64], out: &mut Vec<f64>) -> Option<()> {
+        fn go<H: Measurement>(o: &Observation<H>, x: &[f64], out: &mut Vec<f64>) {
+            let h = o.measurement();
+            out.resize(h.dim(), 0.0);
+            h.eval(x, out);
+        }
+        match self.potential.as_ref()? {
+            BuiltinPotential::ObservationLinear(o) => go(o, x, out),
+            BuiltinPotential::ObservationRangeBearing(o) => go(o, x, out),
+            BuiltinPotential::ObservationRanges(o) => go(o, x, out),
+            _ => return None,
+        }
+        Some(())
+    }
+
+    /// The observation noise weight `Σ_ν⁻¹` of an observation potential, `n × n`.
+    pub fn observation_weight(&self) -> Option<Vec<f64>> {
+        fn go<H: Measurement>(o: &Observation<H>) -> Vec<f64> {
+            let n = o.residual_dim();
+            let mut w = vec![0.0; n * n];
+            o.hessian(crate::At { step: 0, t: 0.0 }, &vec![0.0; n], &mut w);
+            w
+        }
+        Some(match self.potential.as_ref()? {
+            BuiltinPotential::ObservationLinear(o) => go(o),
+            BuiltinPotential::ObservationRangeBearing(o) => go(o),
+            BuiltinPotential::ObservationRanges(o) => go(o),
+            _ => return None,
+        })
+    }
+}
+
+fn visit_potential<D: Drift, V: ModelVisitor>(
+    spec: &ModelSpec,
+    drift: &D,
+    potential: &Option<BuiltinPotential>,
+    visitor: V,
+) -> V::Output {
+    fn with<D: Drift, P: Potential, V: ModelVisitor>(
+        spec: &ModelSpec,
+        drift: &D,
+        p: Option<&P>,
+        visitor: V,
+    ) -> V::Output {
+        visitor.visit(&ItoModel {
+            spec,
+            drift,
+            potential: p,
+        })
+    }
+    match potential {
+        None => with::<D, NoPotential, V>(spec, drift, None, visitor),
+        Some(BuiltinPotential::QuadraticTarget(p)) => with(spec, drift, Some(p), visitor),
+        Some(BuiltinPotential::LogBarrier(p)) => with(spec, drift, Some(p), visitor),
+        Some(BuiltinPotential::DoubleWell(p)) => with(spec, drift, Some(p), visitor),
+        Some(BuiltinPotential::ObservationLinear(p)) => with(spec, drift, Some(p), visitor),
+        Some(BuiltinPotential::ObservationRangeBearing(p)) => with(spec, drift, Some(p), visitor),
+        Some(BuiltinPotential::ObservationRanges(p)) => with(spec, drift, Some(p), visitor),
+    }
+}
+
+impl Builder<'_> {
+    /// The `[drift]` table, for a state of dimension `m`.
+    pub(super) fn drift(&self, raw: RawDrift, m: usize) -> BuildResult<BuiltinDrift> {
+        Ok(match raw {
+            RawDrift::LimitCycle {
+                rate,
+                forcing,
+                frequency,
+            } => {
+                if m != 2 {
+                    return Err(self.err(
+                        "drift.kind",
+                        format!(
+                            "`limit-cycle` is two-dimensional, but the state has {m} coordinates"
+                        ),
+                    ));
+                }
+                let p = LimitCycle::paper();
+                BuiltinDrift::LimitCycle(LimitCycle {
+                    rate: self.finite("drift.rate", rate.unwrap_or(p.rate))?,
+                    forcing: self.finite("drift.forcing", forcing.unwrap_or(p.forcing))?,
+                    frequency: self.finite("drift.frequency", frequency.unwrap_or(p.frequency))?,
+                })
+            }
+            RawDrift::Affine { a, b } => {
+                let a = self.matrix("drift.a", &a, m, m)?;
+                let b = self.vector("drift.b", &b, m)?;
+                BuiltinDrift::Affine(self.constructed("drift", Affine::new(a, b))?)
+            }
+        })
+    }
+
+    /// The `[potential]` table, if any, with the observation file it names (read
+    /// through `options.observations` when a reader is given).
+    pub(super) fn potential(
+        &self,
+        raw: Option<RawPotential>,
+        state_names: &[String],
+        mean0: &[f64],
+        steps: usize,
+        options: &LoadOptions<'_>,
+    ) -> BuildResult<(Option<BuiltinPotential>, Option<ObservationFile>)> {
+        let m = state_names.len();
+        let mut observation_file = None;
+        let potential = match raw {
+            None => None,
+            Some(RawPotential::QuadraticTarget { sigma_nu, target }) => {
+                let (_, l) = self.spd("potential.sigma_nu", &sigma_nu, m)?;
+                let target = self.target("potential.target", &target, m)?;
+                let w = spd_inverse_from_cholesky(&l, m);
+                Some(BuiltinPotential::QuadraticTarget(
+                    self.constructed("potential", QuadraticTarget::new(target, w))?,
+                ))
+            }
+            Some(RawPotential::DoubleWell { sigma_nu, target }) => {
+                let (_, l) = self.spd("potential.sigma_nu", &sigma_nu, m)?;
+                let target = self.target("potential.target", &target, m)?;
+                let w = spd_inverse_from_cholesky(&l, m);
+                Some(BuiltinPotential::DoubleWell(
+                    self.constructed("potential", DoubleWell::new(target, w))?,
+                ))
+            }
+            Some(RawPotential::LogBarrier { a }) => {
+                let a = self.vector("potential.a", &a, m)?;
+                if let Some(i) = a.iter().position(|v| *v <= 0.0) {
+                    return Err(self.err(
+                        &format!("potential.a[{i}]"),
+                        format!("must be positive, found {}", a[i]),
+                    ));
+                }
+                if let Some(i) = mean0.iter().position(|v| *v <= 0.0) {
+                    return Err(self.err(
+                        &format!("state.mean[{i}]"),
+                        format!(
+                            "the log barrier is defined only for l = x > 0, but the initial mean of `{}` is {}",
+                            state_names[i], mean0[i]
+                        ),
+                    ));
+                }
+                Some(BuiltinPotential::LogBarrier(
+                    self.constructed("potential", LogBarrier::new(a))?,
+                ))
+            }
+            Some(RawPotential::Observation {
+                sigma_nu,
+                measurement,
+                observations,
+            }) => {
+                let n = match &measurement {
+                    RawMeasurement::Linear { c } => c.len(),
+                    RawMeasurement::RangeBearing { .. } => 2,
+                    RawMeasurement::Ranges { origins } => origins.len(),
+                };
+                if n == 0 {
+                    return Err(self.err("potential.measurement", "observes nothing (n = 0)"));
+                }
+                if !matches!(measurement, RawMeasurement::Linear { .. }) && m < 2 {
+                    return Err(self.err(
+                        "potential.measurement.kind",
+                        format!(
+                            "range measurements need at least two state coordinates, found {m}"
+                        ),
+                    ));
+                }
+                let (_, l) = self.spd("potential.sigma_nu", &sigma_nu, n)?;
+                let w = spd_inverse_from_cholesky(&l, n);
+                if observations.columns.len() != n {
+                    return Err(self.err(
+                        "potential.observations.columns",
+                        format!(
+                            "the measurement has {n} components, but {} columns are named",
+                            observations.columns.len()
+                        ),
+                    ));
+                }
+                let file = ObservationFile {
+                    path: self
+                        .file
+                        .parent()
+                        .unwrap_or(Path::new("."))
+                        .join(&observations.file),
+                    step_column: observations.step_column,
+                    columns: observations.columns,
+                };
+                let y = match options.observations {
+                    Some(reader) => self.observations(reader, &file, n, steps)?,
+                    None => Vec::new(),
+                };
+                observation_file = Some(file);
+                Some(match measurement {
+                    RawMeasurement::Linear { c } => {
+                        let c = self.matrix("potential.measurement.c", &c, n, m)?;
+                        let h = self.constructed(
+                            "potential.measurement",
+                            LinearMeasurement::new(n, m, c),
+                        )?;
+                        BuiltinPotential::ObservationLinear(
+                            self.constructed("potential", Observation::new(h, w, y))?,
+                        )
+                    }
+                    RawMeasurement::RangeBearing { origin } => {
+                        for (i, v) in origin.iter().enumerate() {
+                            self.finite(&format!("potential.measurement.origin[{i}]"), *v)?;
+                        }
+                        let h = self
+                            .constructed("potential.measurement", RangeBearing::new(m, origin))?;
+                        BuiltinPotential::ObservationRangeBearing(
+                            self.constructed("potential", Observation::new(h, w, y))?,
+                        )
+                    }
+                    RawMeasurement::Ranges { origins } => {
+                        for (j, o) in origins.iter().enumerate() {
+                            for (i, v) in o.iter().enumerate() {
+                                self.finite(
+                                    &format!("potential.measurement.origins[{j}][{i}]"),
+                                    *v,
+                                )?;
+                            }
+                        }
+                        let h =
+                            self.constructed("potential.measurement", Ranges::new(m, origins))?;
+                        BuiltinPotential::ObservationRanges(
+                            self.constructed("potential", Observation::new(h, w, y))?,
+                        )
+                    }
+                })
+            }
+        };
+        Ok((potential, observation_file))
+    }
+}

@@ -1,0 +1,150 @@
+//! Scenario files: a TOML description of a model, validated into a [`Scenario`].
+//!
+//! ```toml
+//! name = "paper-quadratic-target"          # optional; default: the file stem
+//! description = "Figs. 2–3 of the paper"   # optional
+//!
+//! [time]
+//! dt = 1.0
+//! t0 = 0.0          # optional, default 0
+//! steps = 5000
+//!
+//! [state]
+//! names = ["x1", "x2"]
+//! mean = [0.5, 0.5]
+//! cov = [[1.0, 0.0], [0.0, 1.0]]
+//!
+//! [drift]
+//! kind = "limit-cycle"     # or "affine" with a = [[…]], b = […]
+//!
+//! [diffusion]
+//! q = [[0.001, 0.0], [0.0, 0.001]]
+//!
+//! [potential]              # optional
+//! kind = "quadratic-target"
+//! sigma_nu = [[0.001, 0.0], [0.0, 0.0001]]
+//! target = { kind = "constant", value = [0.2, -0.1] }
+//!
+//! [control]                # optional: B (m × p), R (p × p), names; default B = R = I
+//! ```
+//!
+//! Unknown keys are an error, every matrix is checked for shape, finiteness, symmetry
+//! and positive definiteness where the model needs it, and every error names the file
+//! and the field. See the README for the full reference.
+//!
+//! The module is split by what each part holds:
+//!
+//! * `toml_types` — the file format as serde sees it;
+//! * `fields` — the checks of single fields (finite, shape, symmetric positive
+//!   definite, names, targets);
+//! * `validate` — the whole file validated into a [`ModelSpec`] with its built-in
+//!   drift, potential and control;
+//! * `builtin` — [`BuiltinDrift`], [`BuiltinPotential`], their construction from
+//!   the file, and the [`ModelVisitor`] that hands them on as a concrete `M: Model`;
+//! * `observations` — the [`TableReader`] of observation tables and the layout of
+//!   the observations by step;
+//! * `error` — [`ScenarioError`].
+//!
+//! The submodules are private; everything public is re-exported here.
+
+mod builtin;
+mod error;
+mod fields;
+mod observations;
+mod toml_types;
+mod validate;
+
+pub use builtin::{BuiltinDrift, BuiltinPotential, ModelVisitor};
+pub use error::ScenarioError;
+pub use observations::{ObservationFile, TableReader};
+
+use crate::traits::{Model, ModelSpec};
+use fields::Builder;
+use std::path::{Path, PathBuf};
+use toml_types::RawScenario;
+
+/// How to load a scenario.
+#[derive(Default)]
+pub struct LoadOptions<'a> {
+    /// Overrides `time.steps`.
+    pub steps: Option<usize>,
+    /// Reads the observation file of an observation potential. Without a reader the
+    /// potential is built with no observations (enough to generate them).
+    pub observations: Option<&'a dyn TableReader>,
+}
+
+impl std::fmt::Debug for LoadOptions<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LoadOptions")
+            .field("steps", &self.steps)
+            .field("observations", &self.observations.is_some())
+            .finish()
+    }
+}
+
+/// A validated scenario.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// Scenario name.
+    pub name: String,
+    /// Free-text description.
+    pub description: String,
+    /// The file it was read from.
+    pub path: PathBuf,
+    /// The full text of the file (stored in output metadata).
+    pub text: String,
+    /// Names, time grid, initial moments, diffusion, control.
+    pub spec: ModelSpec,
+    /// The drift.
+    pub drift: BuiltinDrift,
+    /// The potential, if any.
+    pub potential: Option<BuiltinPotential>,
+    /// The observation file of an observation potential.
+    pub observation_file: Option<ObservationFile>,
+}
+
+impl Scenario {
+    /// Loads and validates `path`.
+    pub fn load(path: &Path, options: &LoadOptions<'_>) -> Result<Scenario, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        Scenario::from_toml(&text, path, options)
+    }
+
+    /// Validates the TOML `text`, reported as coming from `path` (observation files
+    /// are resolved against its directory).
+    pub fn from_toml(
+        text: &str,
+        path: &Path,
+        options: &LoadOptions<'_>,
+    ) -> Result<Scenario, ScenarioError> {
+        let raw: RawScenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+            file: path.to_path_buf(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        Builder { file: path }.build(raw, text, options)
+    }
+
+    /// Whether the model has a potential.
+    pub fn has_potential(&self) -> bool {
+        self.potential.is_some()
+    }
+
+    /// Whether the model is linear-Gaussian ([`Model::is_linear_gaussian`]: an affine
+    /// drift, and no potential or a quadratic `V` of an affine residual with constant
+    /// `Σ_ν`; among the built-ins, the quadratic target and the linear observation).
+    /// Then the Gaussian difference equations, `log Z` and the backward recursion of
+    /// `cito-moments` are exact.
+    pub fn is_linear_gaussian(&self) -> bool {
+        struct LinearGaussian;
+        impl ModelVisitor for LinearGaussian {
+            type Output = bool;
+            fn visit<M: Model>(self, model: &M) -> bool {
+                model.is_linear_gaussian()
+            }
+        }
+        self.visit(LinearGaussian)
+    }
+}

@@ -1,0 +1,148 @@
+//! A whole scenario file validated: the time grid, the state, the diffusion and the
+//! control into a [`ModelSpec`], with the built-in drift and potential (built in the
+//! `builtin` module), into a [`Scenario`]. Fields are checked in file order, so the
+//! first error reported is the first one in the file.
+
+use super::fields::{BuildResult, Builder};
+use super::toml_types::{RawControl, RawScenario};
+use super::{LoadOptions, Scenario};
+use crate::dense::{cholesky_lower, identity, spd_inverse_from_cholesky};
+use crate::traits::ModelSpec;
+
+/// The control matrices `B` (`m × p`), `R` (`p × p`) and the control names.
+struct Control {
+    b: Vec<f64>,
+    r: Vec<f64>,
+    names: Vec<String>,
+}
+
+impl Builder<'_> {
+    pub(super) fn build(
+        &self,
+        raw: RawScenario,
+        text: &str,
+        options: &LoadOptions<'_>,
+    ) -> BuildResult<Scenario> {
+        // Time grid.
+        let dt = self.finite("time.dt", raw.time.dt)?;
+        if dt <= 0.0 {
+            return Err(self.err("time.dt", format!("must be positive, found {dt}")));
+        }
+        let t0 = self.finite("time.t0", raw.time.t0)?;
+        let steps = options.steps.unwrap_or(raw.time.steps);
+        if steps == 0 {
+            let field = if options.steps.is_some() {
+                "--steps"
+            } else {
+                "time.steps"
+            };
+            return Err(self.err(field, "must be at least 1"));
+        }
+
+        // State.
+        self.names("state.names", &raw.state.names)?;
+        let m = raw.state.names.len();
+        let mean0 = self.vector("state.mean", &raw.state.mean, m)?;
+        let (cov0, _) = self.spd("state.cov", &raw.state.cov, m)?;
+        let (q, q_chol) = self.spd("diffusion.q", &raw.diffusion.q, m)?;
+
+        let drift = self.drift(raw.drift, m)?;
+        let (potential, observation_file) =
+            self.potential(raw.potential, &raw.state.names, &mean0, steps, options)?;
+        let control = self.control(raw.control, &raw.state.names)?;
+
+        let name = raw.name.unwrap_or_else(|| {
+            self.file.file_stem().map_or_else(
+                || "scenario".to_string(),
+                |s| s.to_string_lossy().into_owned(),
+            )
+        });
+        Ok(Scenario {
+            name,
+            description: raw.description.unwrap_or_default(),
+            path: self.file.to_path_buf(),
+            text: text.to_string(),
+            spec: ModelSpec {
+                state_names: raw.state.names,
+                control_names: control.names,
+                dt,
+                t0,
+                steps,
+                mean0,
+                cov0,
+                q,
+                q_chol,
+                b: control.b,
+                r: control.r,
+            },
+            drift,
+            potential,
+            observation_file,
+        })
+    }
+
+    /// The `[control]` table (MODEL.md §3): `B` of full row rank `m`, `R` positive
+    /// definite, one name per column of `B`.
+    fn control(&self, control: Option<RawControl>, state_names: &[String]) -> BuildResult<Control> {
+        let m = state_names.len();
+        let control = control.unwrap_or(RawControl {
+            b: None,
+            r: None,
+            names: None,
+        });
+        let b = match &control.b {
+            Some(b) => {
+                let p = b.first().map_or(0, Vec::len);
+                self.matrix("control.b", b, m, p)?
+            }
+            None => identity(m),
+        };
+        let p = b.len() / m;
+        if p == 0 {
+            return Err(self.err("control.b", "must have at least one column"));
+        }
+        let (r, r_chol) = match &control.r {
+            Some(r) => self.spd("control.r", r, p)?,
+            None => (identity(p), identity(p)),
+        };
+        // B R⁻¹ Bᵀ must be invertible (B of full row rank m, so p ≥ m).
+        let r_inv = spd_inverse_from_cholesky(&r_chol, p);
+        let mut brb = vec![0.0; m * m];
+        for i in 0..m {
+            for j in 0..m {
+                let mut s = 0.0;
+                for k in 0..p {
+                    for l in 0..p {
+                        s += b[i * p + k] * r_inv[k * p + l] * b[j * p + l];
+                    }
+                }
+                brb[i * m + j] = s;
+            }
+        }
+        if cholesky_lower(&brb, m).is_none() {
+            return Err(self.err(
+                "control.b",
+                format!("B R⁻¹ Bᵀ must be invertible: B ({m} × {p}) needs full row rank {m}"),
+            ));
+        }
+        let control_names = match control.names {
+            Some(names) => {
+                self.names("control.names", &names)?;
+                if names.len() != p {
+                    return Err(self.err(
+                        "control.names",
+                        format!("B has {p} columns, but {} names are given", names.len()),
+                    ));
+                }
+                names
+            }
+            None if p == m => state_names.to_vec(),
+            None => (1..=p).map(|i| i.to_string()).collect(),
+        };
+        Ok(Control {
+            b,
+            r,
+            names: control_names,
+        })
+    }
+}
