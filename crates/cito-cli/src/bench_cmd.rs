@@ -20,7 +20,7 @@ use std::time::Instant;
 #[derive(Debug, clap::Args)]
 pub(crate) struct BenchArgs {
     /// Paths per run.
-    #[arg(long, default_value_t = 100_000)]
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::positive_count, default_value_t = 100_000)]
     paths: u64,
     /// Steps per run.
     #[arg(long, default_value_t = 1000)]

@@ -27,7 +27,7 @@ pub(crate) struct ExpectArgs {
     #[arg(long)]
     terminal: String,
     /// Free paths per start point N.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::positive_count)]
     paths: u64,
     /// Seed: path i of start point j draws from the stream (seed, j·2⁴⁰ + i).
     #[arg(long)]
@@ -49,15 +49,8 @@ pub(crate) struct ExpectArgs {
     /// holds all its particles in memory (about 100 bytes each in 2-D).
     #[arg(long)]
     particles: Option<u64>,
-    /// Number of steps N (overrides the scenario's `time.steps`).
-    #[arg(long)]
-    steps: Option<usize>,
-    /// Paths per block (the merge order; recorded in the output).
-    #[arg(long, default_value_t = 4096)]
-    block: usize,
-    /// Worker threads (default: one per core). Never changes the output.
-    #[arg(long)]
-    threads: Option<usize>,
+    #[command(flatten)]
+    engine: crate::engine_flags::EngineFlags,
     /// Output Parquet file (written atomically).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -216,11 +209,11 @@ pub(crate) fn run(args: &ExpectArgs) -> Result<ExitCode> {
     if args.paths == 0 {
         bail!("--paths must be at least 1");
     }
-    let scenario = crate::load_scenario(&args.scenario, args.steps)?;
+    let scenario = crate::load_scenario(&args.scenario, args.engine.steps)?;
     let names = &scenario.spec.state_names;
     let terminal = Terminal::parse(&args.terminal, names)?;
     let mut cfg = ExpectConfig::new(args.paths, args.seed);
-    cfg.block = args.block;
+    cfg.block = args.engine.block;
     if args.identity {
         if args.replicates < 2 {
             bail!("--replicates must be at least 2 (the left side's error is their spread)");
@@ -242,7 +235,7 @@ pub(crate) fn run(args: &ExpectArgs) -> Result<ExitCode> {
         }
     }
     let exact = scenario.is_linear_gaussian();
-    let out = cito_engine::with_threads(args.threads, || {
+    let out = cito_engine::with_threads(args.engine.threads, || {
         scenario.visit(Point {
             terminal: &terminal,
             starts: &starts,
@@ -302,7 +295,10 @@ pub(crate) fn run(args: &ExpectArgs) -> Result<ExitCode> {
             (expectation::TERMINAL.to_string(), args.terminal.clone()),
             (schema::meta::SEED.to_string(), args.seed.to_string()),
             (schema::meta::PATHS.to_string(), args.paths.to_string()),
-            (schema::meta::BLOCK.to_string(), args.block.to_string()),
+            (
+                schema::meta::BLOCK.to_string(),
+                args.engine.block.to_string(),
+            ),
             (
                 schema::meta::STEPS.to_string(),
                 scenario.spec.steps.to_string(),
@@ -324,7 +320,7 @@ fn identity(
     if particles == 0 {
         bail!("--particles must be at least 1");
     }
-    let out = cito_engine::with_threads(args.threads, || {
+    let out = cito_engine::with_threads(args.engine.threads, || {
         scenario.visit(Identity {
             terminal,
             cfg,

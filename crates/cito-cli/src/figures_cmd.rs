@@ -43,7 +43,7 @@ pub(crate) struct FiguresArgs {
     #[arg(long)]
     threads: Option<usize>,
     /// Ensemble size of every scenario, instead of the gallery's (for a quick look).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::positive_count)]
     paths: Option<u64>,
     /// Number of steps of every scenario, instead of the scenario's (for a quick look).
     #[arg(long)]
@@ -199,7 +199,7 @@ pub(crate) fn run(args: &FiguresArgs) -> Result<ExitCode> {
             .with_context(|| format!("{}: the difference equations failed", file.display()))?;
 
         let meta = crate::run_cmd::ensemble_metadata(&scenario, &cfg);
-        let stats = crate::run_cmd::stats_table(&scenario, &cfg, &out.steps);
+        let stats = crate::run_cmd::stats_table(&scenario, &cfg, &out.steps, None);
         let mut paths_meta = meta.clone();
         paths_meta[1].1 = TableKind::Paths.name().into();
         paths_meta.push((schema::paths::KEEP.into(), cfg.keep_paths.to_string()));

@@ -9,6 +9,7 @@
 #![warn(missing_docs)]
 
 mod bench_cmd;
+mod engine_flags;
 mod expect_cmd;
 mod figures_cmd;
 mod moments_cmd;
@@ -23,6 +24,7 @@ use cito_model::{LoadOptions, Scenario};
 use clap::{Parser, Subcommand};
 use std::path::Path;
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// cito: Monte Carlo ensembles of constrained Ito processes in discrete time.
 #[derive(Debug, Parser)]
@@ -30,7 +32,14 @@ use std::process::ExitCode;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Refuse to replace an existing output file (by default outputs are replaced,
+    /// atomically).
+    #[arg(long, global = true)]
+    no_clobber: bool,
 }
+
+/// `--no-clobber`, read by [`check_output_path`].
+static NO_CLOBBER: AtomicBool = AtomicBool::new(false);
 
 #[derive(Debug, Subcommand)]
 enum Command {
@@ -62,6 +71,12 @@ enum Command {
 /// Runs the command line; the binary's `main`.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
+    NO_CLOBBER.store(cli.no_clobber, Ordering::Relaxed);
+    // An interrupted command leaves no temporary file and the old outputs intact.
+    let _ = ctrlc::set_handler(|| {
+        cito_io::remove_temporary_files();
+        std::process::exit(130);
+    });
     let result = match cli.command {
         Command::Moments(args) => moments_cmd::run(&args),
         Command::Observe(args) => observe_cmd::run(&args),
@@ -116,12 +131,46 @@ pub(crate) fn load_scenario(path: &Path, steps: Option<usize>) -> Result<Scenari
     )?)
 }
 
-/// Refuses an output path that is a directory or has no file name, before any work.
+/// Refuses, before any work, an output that cannot be written: a directory, no file
+/// name, a parent that is a regular file, a directory where no file can be created,
+/// or (with `--no-clobber`) an existing file. The error names the user's path.
 pub(crate) fn check_output_path(path: &Path, flag: &str) -> Result<()> {
-    if path.is_dir() || path.file_name().is_none() {
-        anyhow::bail!("{flag} {}: is a directory, not a file name", path.display());
+    if NO_CLOBBER.load(Ordering::Relaxed) && path.exists() {
+        anyhow::bail!(
+            "{flag} {}: exists, and --no-clobber refuses to replace it",
+            path.display()
+        );
+    }
+    if let Err(cito_io::IoError::Io { source, .. }) = cito_io::check_writable(path) {
+        anyhow::bail!("{flag} {}: {source}", path.display());
     }
     Ok(())
+}
+
+/// One output of a command: its path, its table and its metadata.
+pub(crate) type Output<'a> = (&'a Path, &'a cito_io::Table, &'a [(String, String)]);
+
+/// Writes several tables all or none: each is staged (written and synced beside its
+/// target), and only when all are staged are they renamed into place.
+pub(crate) fn write_tables(outputs: &[Output<'_>]) -> Result<()> {
+    let mut staged = Vec::with_capacity(outputs.len());
+    for (path, table, metadata) in outputs {
+        staged.push(
+            cito_io::stage_parquet(path, table, metadata)
+                .with_context(|| format!("writing {}", path.display()))?,
+        );
+    }
+    cito_io::commit_all(staged).context("renaming the outputs into place")
+}
+
+/// A count that must be at least 1 (`--paths`): a clear error for 0, a negative
+/// number or a non-number, naming the value.
+pub(crate) fn positive_count(s: &str) -> std::result::Result<u64, String> {
+    match s.parse::<u64>() {
+        Ok(0) => Err("must be at least 1, found 0".into()),
+        Ok(v) => Ok(v),
+        Err(_) => Err(format!("must be a whole number ≥ 1, found `{s}`")),
+    }
 }
 
 /// The metadata every output file carries.

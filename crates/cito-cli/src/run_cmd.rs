@@ -5,7 +5,7 @@ use cito_engine::SamplerInfo;
 use cito_engine::{EngineError, PathRecord, Progress, RunConfig, RunOutput, StepSummary};
 use cito_io::Table;
 use cito_model::{Model, ModelVisitor, Scenario};
-use cito_stats::Resampler;
+use cito_stats::MarginalHistogram;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -23,34 +23,26 @@ pub(crate) struct RunArgs {
     #[arg(long, value_parser = cito_engine::registry::parse)]
     sampler: &'static SamplerInfo,
     /// Number of paths N.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::positive_count)]
     paths: u64,
     /// Seed: path i draws its noise from the stream (seed, i).
     #[arg(long)]
     seed: u64,
-    /// Worker threads (default: one per core). Never changes the output.
-    #[arg(long)]
-    threads: Option<usize>,
-    /// Number of steps K (overrides the scenario's `time.steps`).
-    #[arg(long)]
-    steps: Option<usize>,
-    /// Paths per block: the unit of parallel work and of the statistics' merge order
-    /// (recorded in the output; a different block size gives different rounding).
-    #[arg(long, default_value_t = 4096)]
-    block: usize,
-    /// Weighted: resample when ESS < R·N (0 never, 1 every step).
-    #[arg(long, default_value_t = 0.5)]
-    resample_threshold: f64,
-    /// Weighted: systematic | stratified | multinomial | residual.
-    #[arg(long, default_value = "systematic")]
-    resampler: Resampler,
-    /// Closed-loop: draw x₀ ~ N(x̂₀, P₀) instead of starting every path at x̂₀.
-    #[arg(long)]
-    closed_loop_drawn: bool,
+    #[command(flatten)]
+    engine: crate::engine_flags::EngineFlags,
+    #[command(flatten)]
+    options: crate::engine_flags::SamplerFlags,
     /// Stop with an error at the first path that fails (free, closed-loop) instead of
     /// counting and dropping it.
     #[arg(long)]
     strict: bool,
+    /// Also write the 5/25/50/75/95 % marginal quantiles of every state per step
+    /// (columns q05_<a> … q95_<a>; bins from a pilot of the first block).
+    #[arg(long)]
+    quantiles: bool,
+    /// Bins per coordinate of --quantiles (a quantile is exact to 1.5·span/bins).
+    #[arg(long, default_value_t = 100, requires = "quantiles")]
+    quantile_bins: usize,
     /// Output statistics (Parquet, written atomically).
     #[arg(long)]
     out: PathBuf,
@@ -115,12 +107,21 @@ impl Progress for Bar {
 struct Ensemble<'a> {
     cfg: &'a RunConfig,
     progress: &'a dyn Progress,
+    /// With `Some(bins)`, also the per-step marginal histograms (`--quantiles`).
+    quantile_bins: Option<usize>,
 }
 
+/// A run's output with the per-step histograms of `--quantiles` (else `None`s).
+pub(crate) type EnsembleOutput = RunOutput<Option<MarginalHistogram>>;
+
 impl ModelVisitor for Ensemble<'_> {
-    type Output = Result<RunOutput, EngineError>;
+    type Output = Result<EnsembleOutput, EngineError>;
     fn visit<M: Model>(self, model: &M) -> Self::Output {
-        cito_engine::run(model, self.cfg, self.progress)
+        let quantiles = match self.quantile_bins {
+            Some(bins) => Some(cito_engine::quantile_collector(model, self.cfg, bins)?),
+            None => None,
+        };
+        cito_engine::run_collecting(model, self.cfg, &quantiles, self.progress)
     }
 }
 
@@ -130,8 +131,24 @@ pub(crate) fn run_ensemble(
     cfg: &RunConfig,
     threads: Option<usize>,
     progress: &dyn Progress,
-) -> Result<RunOutput> {
-    let out = cito_engine::with_threads(threads, || scenario.visit(Ensemble { cfg, progress }))??;
+) -> Result<EnsembleOutput> {
+    run_ensemble_with(scenario, cfg, threads, None, progress)
+}
+
+/// [`run_ensemble`], with the quantile collector when `quantile_bins` is given.
+pub(crate) fn run_ensemble_with(
+    scenario: &Scenario,
+    cfg: &RunConfig,
+    threads: Option<usize>,
+    quantile_bins: Option<usize>,
+    progress: &dyn Progress,
+) -> Result<EnsembleOutput> {
+    let visitor = Ensemble {
+        cfg,
+        progress,
+        quantile_bins,
+    };
+    let out = cito_engine::with_threads(threads, || scenario.visit(visitor))??;
     Ok(out)
 }
 
@@ -143,16 +160,16 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
             bail!("--paths-out and --out name the same file {}", p.display());
         }
     }
-    let scenario = crate::load_scenario(&args.scenario, args.steps)?;
+    let scenario = crate::load_scenario(&args.scenario, args.engine.steps)?;
     let cfg = RunConfig {
         sampler: args.sampler,
         paths: args.paths,
         seed: args.seed,
-        block: args.block,
-        resample_threshold: args.resample_threshold,
-        resampler: args.resampler,
+        block: args.engine.block,
+        resample_threshold: args.options.resample_threshold,
+        resampler: args.options.resampler,
         strict: args.strict,
-        closed_loop_drawn: args.closed_loop_drawn,
+        closed_loop_drawn: args.options.closed_loop_drawn,
         keep_paths: if args.paths_out.is_some() {
             args.keep
         } else {
@@ -163,23 +180,37 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
     let steps = scenario.spec.steps as u64;
     let bar = Bar::new(args.paths.saturating_mul(steps), args.quiet);
     let start = Instant::now();
-    let out = run_ensemble(&scenario, &cfg, args.threads, &bar).with_context(|| {
-        format!(
-            "{}: the {} run failed",
-            args.scenario.display(),
-            args.sampler.name
-        )
-    })?;
+    let bins = args.quantiles.then_some(args.quantile_bins);
+    let out =
+        run_ensemble_with(&scenario, &cfg, args.engine.threads, bins, &bar).with_context(|| {
+            format!(
+                "{}: the {} run failed",
+                args.scenario.display(),
+                args.sampler.name
+            )
+        })?;
     let wall = start.elapsed().as_secs_f64();
     bar.bar.finish_and_clear();
-    let meta = ensemble_metadata(&scenario, &cfg);
-    crate::write_table(&args.out, &stats_table(&scenario, &cfg, &out.steps), &meta)?;
-    if let (Some(path), Some(rec)) = (&args.paths_out, &out.paths) {
-        let mut meta = meta.clone();
-        meta[1].1 = "paths".into();
-        meta.push(("cito.keep".into(), args.keep.to_string()));
-        meta.push(("cito.every".into(), args.every.to_string()));
-        crate::write_table(path, &paths_table(&scenario, rec), &meta)?;
+    let mut meta = ensemble_metadata(&scenario, &cfg);
+    let quantiles = args.quantiles.then(|| quantile_rows(&out.collected));
+    if let Some(bins) = bins {
+        meta.push((
+            cito_io::schema::meta::QUANTILE_BINS.into(),
+            bins.to_string(),
+        ));
+    }
+    let table = stats_table(&scenario, &cfg, &out.steps, quantiles.as_deref());
+    // The statistics and the paths are written together: all or none.
+    match (&args.paths_out, &out.paths) {
+        (Some(path), Some(rec)) => {
+            let mut paths_meta = meta.clone();
+            paths_meta[1].1 = "paths".into();
+            paths_meta.push(("cito.keep".into(), args.keep.to_string()));
+            paths_meta.push(("cito.every".into(), args.every.to_string()));
+            let paths = paths_table(&scenario, rec);
+            crate::write_tables(&[(&args.out, &table, &meta), (path, &paths, &paths_meta)])?;
+        }
+        _ => crate::write_tables(&[(&args.out, &table, &meta)])?,
     }
     if !args.quiet {
         let path_steps = args.paths as f64 * steps as f64;
@@ -211,16 +242,32 @@ pub(crate) fn ensemble_metadata(scenario: &Scenario, cfg: &RunConfig) -> Vec<(St
     meta
 }
 
+/// Per step, per state, the quantiles at `cito_engine::QUANTILE_LEVELS`.
+fn quantile_rows(collected: &[Option<MarginalHistogram>]) -> Vec<Vec<[Option<f64>; 5]>> {
+    collected
+        .iter()
+        .map(|h| {
+            let h = h.as_ref().expect("the quantile collector ran");
+            cito_engine::Quantiles::read(h)
+        })
+        .collect()
+}
+
 /// The statistics table: the columns of `cito_io::schema::ensemble` (README,
 /// "Ensemble statistics"), filled from the per-step summaries.
-pub(crate) fn stats_table(scenario: &Scenario, cfg: &RunConfig, steps: &[StepSummary]) -> Table {
+pub(crate) fn stats_table(
+    scenario: &Scenario,
+    cfg: &RunConfig,
+    steps: &[StepSummary],
+    quantiles: Option<&[Vec<[Option<f64>; 5]>]>,
+) -> Table {
     use cito_io::ColumnData as D;
     use cito_io::schema::ensemble::{self, Col};
     let spec = &scenario.spec;
     let (m, p) = (spec.state_names.len(), spec.control_names.len());
     let closed = cfg.sampler.control;
     let opt = |f: &dyn Fn(&StepSummary) -> Option<f64>| D::opt_f64s(steps.iter().map(f));
-    let columns = ensemble::columns(&spec.state_names, &spec.control_names, false);
+    let columns = ensemble::columns(&spec.state_names, &spec.control_names, quantiles.is_some());
     cito_io::schema::build(&columns, |col| match *col {
         Col::Step => D::u64s(steps.iter().map(|s| s.step as u64)),
         Col::T => D::f64s(steps.iter().map(|s| s.t)),
@@ -234,8 +281,10 @@ pub(crate) fn stats_table(scenario: &Scenario, cfg: &RunConfig, steps: &[StepSum
         Col::LogZ => opt(&|s| s.log_z),
         Col::UMean(c) => opt(&|s| s.u_mean.as_ref().filter(|_| closed).map(|v| v[c])),
         Col::UCov(i, j) => opt(&|s| s.u_cov.as_ref().map(|v| v[i * p + j])),
-        // Not asked for: `columns(…, false)` has no quantile column.
-        Col::Quantile(..) => D::opt_f64s(steps.iter().map(|_| None)),
+        Col::Quantile(l, c) => {
+            let q = quantiles.expect("quantile columns only with quantiles");
+            D::opt_f64s(q.iter().map(|step| step[c][l]))
+        }
     })
     .expect("the statistics table follows its schema")
 }

@@ -6,7 +6,6 @@ use anyhow::{Context, Result, bail};
 use cito_engine::SamplerInfo;
 use cito_io::Table;
 use cito_model::Scenario;
-use cito_stats::Resampler;
 use cito_validate::{
     Calibration, CaseResult, CaseSpec, DEFAULT_ALPHA, DEFAULT_REPLICATES, Perturbation,
     StatSummary, Statistic, Suite, ValidationRun, Verdict, finish, run_case, summarize,
@@ -30,7 +29,7 @@ pub(crate) struct ValidateArgs {
     #[arg(long, value_parser = cito_engine::registry::parse)]
     sampler: Option<&'static SamplerInfo>,
     /// Paths per ensemble (per replicate for the weighted sampler); overrides a suite.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::positive_count)]
     paths: Option<u64>,
     /// Seed; overrides a suite. With --calibrate, the first of --seeds seeds.
     #[arg(long)]
@@ -44,9 +43,6 @@ pub(crate) struct ValidateArgs {
     /// Check every E-th step (and the last) [default: 1].
     #[arg(long)]
     every: Option<usize>,
-    /// Number of steps K (overrides the scenarios' `time.steps`).
-    #[arg(long)]
-    steps: Option<usize>,
     /// Run a deliberately wrong model against the unperturbed reference, e.g.
     /// q=1.05, drift=1.05, target=1.05, sigma_nu=1.05, p0=1.05, x0=1.05 (comma-separated).
     #[arg(long)]
@@ -54,9 +50,6 @@ pub(crate) struct ValidateArgs {
     /// Test (pass/fail) also the cases whose reference is only approximate.
     #[arg(long)]
     expect_exact: bool,
-    /// Closed-loop: paths drawn from N(x̂₀, P₀) (reference C₀ = P₀).
-    #[arg(long)]
-    closed_loop_drawn: bool,
     /// Write the per-step statistics (Parquet).
     #[arg(long)]
     report: Option<PathBuf>,
@@ -67,18 +60,10 @@ pub(crate) struct ValidateArgs {
     /// Number of seeds of --calibrate.
     #[arg(long, default_value_t = 200)]
     seeds: u64,
-    /// Worker threads (default: one per core). Never changes the result.
-    #[arg(long)]
-    threads: Option<usize>,
-    /// Paths per block of the engine.
-    #[arg(long, default_value_t = 4096)]
-    block: usize,
-    /// Weighted: resample when ESS < R·N.
-    #[arg(long, default_value_t = 0.5)]
-    resample_threshold: f64,
-    /// Weighted: systematic | stratified | multinomial | residual.
-    #[arg(long, default_value = "systematic")]
-    resampler: Resampler,
+    #[command(flatten)]
+    engine: crate::engine_flags::EngineFlags,
+    #[command(flatten)]
+    options: crate::engine_flags::SamplerFlags,
     /// No timing line on stderr.
     #[arg(long)]
     quiet: bool,
@@ -99,9 +84,9 @@ struct Plan {
 
 fn prepare(args: &ValidateArgs) -> Result<Plan> {
     let engine_defaults = |spec: &mut CaseSpec| {
-        spec.block = args.block;
-        spec.resample_threshold = args.resample_threshold;
-        spec.resampler = args.resampler;
+        spec.block = args.engine.block;
+        spec.resample_threshold = args.options.resample_threshold;
+        spec.resampler = args.options.resampler;
     };
     let mut alpha = args.alpha;
     let (cases, suite) = if let Some(path) = &args.suite {
@@ -112,7 +97,7 @@ fn prepare(args: &ValidateArgs) -> Result<Plan> {
         alpha = alpha.or(suite.alpha);
         let mut cases = Vec::new();
         for (i, c) in suite.cases.iter().enumerate() {
-            let scenario = crate::load_scenario(&c.scenario, args.steps.or(c.steps))
+            let scenario = crate::load_scenario(&c.scenario, args.engine.steps.or(c.steps))
                 .with_context(|| format!("{}: case[{i}]", path.display()))?;
             let name = c
                 .name
@@ -136,7 +121,7 @@ fn prepare(args: &ValidateArgs) -> Result<Plan> {
                 .or_else(|| c.perturb.clone())
                 .unwrap_or_default();
             spec.expect_exact = args.expect_exact || c.expect_exact;
-            spec.closed_loop_drawn = args.closed_loop_drawn || c.closed_loop_drawn;
+            spec.closed_loop_drawn = args.options.closed_loop_drawn || c.closed_loop_drawn;
             engine_defaults(&mut spec);
             cases.push(Prepared { scenario, spec });
         }
@@ -151,7 +136,7 @@ fn prepare(args: &ValidateArgs) -> Result<Plan> {
             .context("--sampler is required with a SCENARIO (free, weighted, closed-loop)")?;
         let paths = args.paths.context("--paths is required with a SCENARIO")?;
         let seed = args.seed.context("--seed is required with a SCENARIO")?;
-        let scenario = crate::load_scenario(path, args.steps)?;
+        let scenario = crate::load_scenario(path, args.engine.steps)?;
         let mut spec = CaseSpec::new(
             format!("{}/{}", scenario.name, sampler.name),
             sampler,
@@ -162,7 +147,7 @@ fn prepare(args: &ValidateArgs) -> Result<Plan> {
         spec.every = args.every.unwrap_or(1);
         spec.perturb = args.perturb.clone().unwrap_or_default();
         spec.expect_exact = args.expect_exact;
-        spec.closed_loop_drawn = args.closed_loop_drawn;
+        spec.closed_loop_drawn = args.options.closed_loop_drawn;
         engine_defaults(&mut spec);
         (vec![Prepared { scenario, spec }], None)
     };
@@ -209,7 +194,7 @@ pub(crate) fn run(args: &ValidateArgs) -> Result<ExitCode> {
     }
     let plan = prepare(args)?;
     let start = Instant::now();
-    let code = cito_engine::with_threads(args.threads, || {
+    let code = cito_engine::with_threads(args.engine.threads, || {
         if args.calibrate {
             calibrate(args, &plan)
         } else {

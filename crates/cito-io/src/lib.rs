@@ -70,10 +70,14 @@ mod table;
 
 use std::path::Path;
 
-pub use atomic::write_atomically;
+pub use atomic::{
+    Staged, check_writable, commit_all, remove_temporary_files, stage, write_atomically,
+};
 pub use csv::write_csv_atomic;
 pub use error::IoError;
-pub use parquet_io::{MAX_ROW_GROUP_ROWS, ZSTD_LEVEL, read_parquet, write_parquet_atomic};
+pub use parquet_io::{
+    MAX_ROW_GROUP_ROWS, ZSTD_LEVEL, read_parquet, stage_parquet, write_parquet_atomic,
+};
 pub use read_table::ReadTable;
 pub use schema::{ColumnSpec, ColumnType, SchemaError, TableKind};
 pub use table::{Column, ColumnData, Table};

@@ -50,11 +50,20 @@ pub fn write_parquet_atomic(
     table: &Table,
     metadata: &[(String, String)],
 ) -> Result<(), IoError> {
+    stage_parquet(path, table, metadata)?.commit()
+}
+
+/// [`write_parquet_atomic`] up to the rename (see [`crate::atomic::Staged`]).
+pub fn stage_parquet(
+    path: &Path,
+    table: &Table,
+    metadata: &[(String, String)],
+) -> Result<crate::atomic::Staged, IoError> {
     validate(path, table, metadata)?;
     let batch = to_record_batch(table).map_err(IoError::arrow(path))?;
     let props = writer_properties(table, metadata).map_err(IoError::parquet(path))?;
 
-    crate::atomic::write_atomically(path, |file| {
+    crate::atomic::stage(path, |file| {
         let options = ArrowWriterOptions::new()
             .with_properties(props)
             // Footer key/value metadata is then exactly what the caller gave.

@@ -293,6 +293,8 @@ pub mod meta {
     pub const RESAMPLE_THRESHOLD: &str = "cito.resample_threshold";
     /// Closed-loop: `mean` (every path starts at x̂₀) or `drawn` (x₀ ~ N(x̂₀, P₀)).
     pub const CLOSED_LOOP_START: &str = "cito.closed_loop_start";
+    /// `cito run --quantiles`: bins per coordinate of the quantile histograms.
+    pub const QUANTILE_BINS: &str = "cito.quantile_bins";
 
     /// The key `cito.case.<i>.<key>` of case `i` of a validation or calibration
     /// report (`key` one of [`super::validation::CASE_KEYS`]).
@@ -486,6 +488,7 @@ pub mod ensemble {
         super::meta::RESAMPLER,
         super::meta::RESAMPLE_THRESHOLD,
         super::meta::CLOSED_LOOP_START,
+        super::meta::QUANTILE_BINS,
     ];
 
     /// `mean_<a>`.

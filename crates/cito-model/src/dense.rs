@@ -29,6 +29,21 @@
 //! indefinite) matrix produce tiny positive pivots of order `m ε max_i a_ii` as often
 //! as non-positive ones.
 
+/// The relative pivot tolerance with which every matrix that must be positive
+/// definite is validated (the scenario's `state.cov`, `diffusion.q`,
+/// `potential.sigma_nu`, `control.r` and `B R⁻¹ Bᵀ`, and the validating constructors'
+/// `cov0`, `q` and `w`): [`cholesky_lower_checked`] with `rel_tol = PIVOT_REL_TOL`
+/// refuses a matrix with a pivot `≤ 10⁻¹² · max_i a_ii`.
+///
+/// A pivot is the variance of one coordinate given the earlier ones, so this refuses
+/// matrices with a direction of less than `10⁻¹²` of the largest variance: singular
+/// matrices, whose pivots are rounding noise of order `m ε max_i a_ii` (`ε = 2⁻⁵²`;
+/// below `10⁻¹²` for `m` up to about 4500), and matrices so ill-conditioned that
+/// their inverse (the weight `Σ_ν⁻¹`, the Riccati gains) keeps fewer than four
+/// significant digits. The singular `Q = [[0.01, 0.02], [0.02, 0.04]]` (pivot `7e-18`)
+/// is refused; `diag(1, 1e-10)` is accepted.
+pub const PIVOT_REL_TOL: f64 = 1e-12;
+
 /// A pivot refused by [`cholesky_lower_checked`].
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 #[error(

@@ -2,7 +2,7 @@
 //! validating constructors of [`crate::traits`], [`crate::drift`] and
 //! [`crate::potential`] share.
 
-use crate::dense::{asymmetry, cholesky_lower};
+use crate::dense::{NonPositivePivot, PIVOT_REL_TOL, asymmetry, cholesky_lower_checked};
 
 /// Why a model type could not be constructed. Every variant names the offending
 /// parameter (`param`, with its index when it is an entry, e.g. `a[3]`) and value.
@@ -62,11 +62,17 @@ pub enum ModelError {
         /// Largest `|a_ij − a_ji|` relative to the largest `|a_ij|`.
         asymmetry: f64,
     },
-    /// A matrix that must be positive definite is not.
-    #[error("`{param}` must be positive definite (its Cholesky factorisation fails)")]
+    /// A matrix that must be positive definite is not: a Cholesky pivot is at most
+    /// [`PIVOT_REL_TOL`](crate::dense::PIVOT_REL_TOL) times its largest diagonal entry.
+    #[error(
+        "`{param}` must be positive definite (Cholesky pivot {} is {:.3e}, not above {:.3e} = {:e} × the largest diagonal entry)",
+        .pivot.index, .pivot.pivot, .pivot.threshold, PIVOT_REL_TOL
+    )]
     NotPositiveDefinite {
         /// The matrix.
         param: String,
+        /// The refused pivot.
+        pivot: NonPositivePivot,
     },
 }
 
@@ -147,7 +153,8 @@ pub(crate) fn check_spd(param: &str, a: &[f64], n: usize) -> Result<Vec<f64>, Mo
             asymmetry: asym,
         });
     }
-    cholesky_lower(a, n).ok_or_else(|| ModelError::NotPositiveDefinite {
+    cholesky_lower_checked(a, n, PIVOT_REL_TOL).map_err(|pivot| ModelError::NotPositiveDefinite {
         param: param.to_string(),
+        pivot,
     })
 }

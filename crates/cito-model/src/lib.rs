@@ -34,6 +34,7 @@ pub mod traits;
 
 pub use error::ModelError;
 pub use scenario::{
-    BuiltinDrift, BuiltinPotential, LoadOptions, ModelVisitor, Scenario, ScenarioError, TableReader,
+    BuiltinDrift, BuiltinPotential, LoadOptions, MAX_STEPS, ModelVisitor, Scenario, ScenarioError,
+    TableReader,
 };
 pub use traits::{At, Drift, ItoModel, Model, ModelSpec, NoPotential, Potential};

@@ -7,7 +7,7 @@
 //! file joined on `step`), [`weight_panels`] (ESS and log Z). Quantile bands of the
 //! ensemble (`q05_<a>` … `q95_<a>`, `cito_io::schema::ensemble::quantile_columns`)
 //! belong in a step of their own next to `ensemble_bands`, read only when the file
-//! has them (`Input::has_column`).
+//! has them ([`quantile_bands`]).
 
 use super::args::View;
 use super::input::{Input, sampler_phrase};
@@ -62,6 +62,7 @@ pub(crate) fn moments_figure(
     let t = &e.t;
 
     let mut coordinates = ensemble_bands(&e, &names)?;
+    let with_quantiles = !control && quantile_bands(&e, &names, &mut coordinates)?;
     let mut log_z_ref = None;
     let mut ref_label = "difference equations".to_string();
     if let Some(r) = reference {
@@ -87,7 +88,12 @@ pub(crate) fn moments_figure(
     let scenario = input.scenario_name();
     let sampler_name = sampler_phrase(sampler);
     let what = if control { "control inputs" } else { "states" };
-    let default_title = format!("{scenario} — {sampler_name} ensemble: {what}, mean ± 2σ");
+    let bands = if with_quantiles {
+        "quantile bands"
+    } else {
+        "mean ± 2σ"
+    };
+    let default_title = format!("{scenario} — {sampler_name} ensemble: {what}, {bands}");
     let mut sub = Vec::new();
     if let Some(n) = input.meta(meta::PATHS) {
         sub.push(format!("N = {n} paths"));
@@ -164,6 +170,36 @@ fn ensemble_bands(e: &Ensemble<'_, '_>, names: &[String]) -> Result<Vec<MomentsC
         });
     }
     Ok(out)
+}
+
+/// The 5/25/50/75/95 % quantiles of each state from the `q<level>_<a>` columns
+/// (`cito run --quantiles`), in place of the ±2σ band; `false` when the file has none.
+fn quantile_bands(
+    e: &Ensemble<'_, '_>,
+    names: &[String],
+    coordinates: &mut [MomentsCoordinate],
+) -> Result<bool> {
+    let input = e.input;
+    let levels = ensemble::QUANTILE_LEVELS;
+    if !names.iter().all(|n| {
+        levels
+            .iter()
+            .all(|&l| input.has_column(&ensemble::quantile(l, n)))
+    }) {
+        return Ok(false);
+    }
+    for (c, n) in coordinates.iter_mut().zip(names) {
+        let q = |l: u32| input.f64s(&ensemble::quantile(l, n), "an ensemble quantile");
+        c.quantiles = Some(cito_plot::Quantiles {
+            t: e.t.clone(),
+            q05: q(levels[0])?,
+            q25: q(levels[1])?,
+            q50: q(levels[2])?,
+            q75: q(levels[3])?,
+            q95: q(levels[4])?,
+        });
+    }
+    Ok(true)
 }
 
 /// Adds to each coordinate the difference-equation mean ± 2σ of the `cito moments`

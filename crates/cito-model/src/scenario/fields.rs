@@ -4,7 +4,7 @@
 
 use super::error::ScenarioError;
 use super::toml_types::RawTarget;
-use crate::dense::{asymmetry, cholesky_lower};
+use crate::dense::{NonPositivePivot, PIVOT_REL_TOL, asymmetry, cholesky_lower_checked};
 use crate::error::ModelError;
 use crate::potential::Target;
 use std::path::Path;
@@ -121,13 +121,25 @@ impl Builder<'_> {
                 format!("must be symmetric (relative asymmetry {asym:.3e})"),
             ));
         }
-        let l = cholesky_lower(&a, n).ok_or_else(|| {
+        let l = self.positive_definite(field, &a, n)?;
+        Ok((a, l))
+    }
+
+    /// The Cholesky factor of the symmetric `n × n` matrix `a`, refusing pivots
+    /// `≤ PIVOT_REL_TOL · max_i a_ii` (a singular or nearly singular matrix; see
+    /// [`PIVOT_REL_TOL`]); the error names the pivot.
+    pub(super) fn positive_definite(
+        &self,
+        field: &str,
+        a: &[f64],
+        n: usize,
+    ) -> BuildResult<Vec<f64>> {
+        cholesky_lower_checked(a, n, PIVOT_REL_TOL).map_err(|e| {
             self.err(
                 field,
-                "must be positive definite (its Cholesky factorisation fails)",
+                format!("must be positive definite, but {}", refused_pivot(&e)),
             )
-        })?;
-        Ok((a, l))
+        })
     }
 
     pub(super) fn names(&self, field: &str, names: &[String]) -> BuildResult<()> {
@@ -169,4 +181,13 @@ impl Builder<'_> {
             },
         })
     }
+}
+
+/// Why [`cholesky_lower_checked`] refused a matrix, for an error message.
+pub(super) fn refused_pivot(e: &NonPositivePivot) -> String {
+    format!(
+        "its Cholesky pivot {} is {:.3e}, not above {:.3e} = {PIVOT_REL_TOL:e} × its largest \
+         diagonal entry (the matrix is singular or nearly so)",
+        e.index, e.pivot, e.threshold
+    )
 }

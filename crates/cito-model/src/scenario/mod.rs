@@ -35,6 +35,7 @@
 //! The module is split by what each part holds:
 //!
 //! * `toml_types` — the file format as serde sees it;
+//! * `parse` — the text parsed into it, type errors naming the dotted field;
 //! * `fields` — the checks of single fields (finite, shape, symmetric positive
 //!   definite, names, targets);
 //! * `validate` — the whole file validated into a [`ModelSpec`] with its built-in
@@ -51,6 +52,7 @@ mod builtin;
 mod error;
 mod fields;
 mod observations;
+mod parse;
 mod toml_types;
 mod validate;
 
@@ -61,12 +63,23 @@ pub use observations::{ObservationFile, TableReader};
 use crate::traits::{Model, ModelSpec};
 use fields::Builder;
 use std::path::{Path, PathBuf};
-use toml_types::RawScenario;
+
+/// The largest step count `K` a scenario (`time.steps`) or an override
+/// (`--steps`, [`LoadOptions::steps`]) may ask for: `10⁸`.
+///
+/// Every command keeps `K + 1` per-step rows in memory (moments, summaries), so a
+/// count far beyond any run that could finish would otherwise overflow the
+/// allocation size or abort on a failed allocation; it is refused at load time
+/// instead, with the field named. The same bound caps the step index of an
+/// observation file. `10⁸` steps of the paper's 2-D model take over an hour for
+/// `cito moments` alone.
+pub const MAX_STEPS: usize = 100_000_000;
 
 /// How to load a scenario.
 #[derive(Default)]
 pub struct LoadOptions<'a> {
-    /// Overrides `time.steps`.
+    /// Overrides `time.steps` (validated the same way, `1..=MAX_STEPS`, its errors
+    /// naming `--steps`).
     pub steps: Option<usize>,
     /// Reads the observation file of an observation potential. Without a reader the
     /// potential is built with no observations (enough to generate them).
@@ -120,10 +133,7 @@ impl Scenario {
         path: &Path,
         options: &LoadOptions<'_>,
     ) -> Result<Scenario, ScenarioError> {
-        let raw: RawScenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
-            file: path.to_path_buf(),
-            message: e.to_string().trim_end().to_string(),
-        })?;
+        let raw = parse::parse(text, path)?;
         Builder { file: path }.build(raw, text, options)
     }
 

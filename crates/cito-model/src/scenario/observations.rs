@@ -51,7 +51,7 @@ impl Builder<'_> {
             .map_err(|e| self.err(field, format!("{}: {e}", file.path.display())))?;
         let (step_col, ys) = cols.split_first().expect("step column requested");
         let max_step = step_col.iter().fold(0.0f64, |a, b| a.max(*b));
-        if max_step as usize > 100_000_000 {
+        if max_step as usize > super::MAX_STEPS {
             return Err(self.err(
                 field,
                 format!(

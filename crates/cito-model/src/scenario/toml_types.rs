@@ -2,7 +2,44 @@
 //! closed to unknown keys. Nothing here is checked beyond the types; the `validate`
 //! module turns a [`RawScenario`] into a [`super::Scenario`].
 
+use super::parse;
 use serde::Deserialize;
+
+/// An enum of tables tagged by their `kind` (a kebab-case name per variant), every
+/// variant closed to unknown keys. Its `Deserialize` goes through
+/// [`parse::tagged`], so that an error inside names its field (serde's derived
+/// internally tagged enums buffer the table and lose the path and the position).
+macro_rules! tagged {
+    (
+        $(#[$meta:meta])*
+        $name:ident {
+            $( $kind:literal => $variant:ident { $( $field:ident : $ty:ty ),* $(,)? } ),* $(,)?
+        }
+    ) => {
+        $(#[$meta])*
+        pub(super) enum $name {
+            $( $variant { $( $field: $ty ),* } ),*
+        }
+
+        impl<'de> Deserialize<'de> for $name {
+            fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+                const KINDS: &[&str] = &[$($kind),*];
+                parse::tagged(deserializer, KINDS, |kind, table| match kind {
+                    $(
+                        $kind => {
+                            #[derive(Deserialize)]
+                            #[serde(deny_unknown_fields)]
+                            struct Fields { $( $field: $ty ),* }
+                            let f: Fields = parse::variant(table)?;
+                            Ok($name::$variant { $( $field: f.$field ),* })
+                        }
+                    )*
+                    other => Err(parse::unknown_kind(other, KINDS)),
+                })
+            }
+        }
+    };
+}
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -34,18 +71,16 @@ pub(super) struct RawState {
     pub(super) cov: Vec<Vec<f64>>,
 }
 
-#[derive(Deserialize)]
-#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
-pub(super) enum RawDrift {
-    LimitCycle {
-        rate: Option<f64>,
-        forcing: Option<f64>,
-        frequency: Option<f64>,
-    },
-    Affine {
-        a: Vec<Vec<f64>>,
-        b: Vec<f64>,
-    },
+tagged! {
+    /// `[drift]`.
+    RawDrift {
+        "limit-cycle" => LimitCycle {
+            rate: Option<f64>,
+            forcing: Option<f64>,
+            frequency: Option<f64>,
+        },
+        "affine" => Affine { a: Vec<Vec<f64>>, b: Vec<f64> },
+    }
 }
 
 #[derive(Deserialize)]
@@ -54,46 +89,45 @@ pub(super) struct RawDiffusion {
     pub(super) q: Vec<Vec<f64>>,
 }
 
-#[derive(Deserialize)]
-#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
-pub(super) enum RawPotential {
-    QuadraticTarget {
-        sigma_nu: Vec<Vec<f64>>,
-        target: RawTarget,
-    },
-    LogBarrier {
-        a: Vec<f64>,
-    },
-    DoubleWell {
-        sigma_nu: Vec<Vec<f64>>,
-        target: RawTarget,
-    },
-    Observation {
-        sigma_nu: Vec<Vec<f64>>,
-        measurement: RawMeasurement,
-        observations: RawObservations,
-    },
+tagged! {
+    /// `[potential]`.
+    RawPotential {
+        "quadratic-target" => QuadraticTarget {
+            sigma_nu: Vec<Vec<f64>>,
+            target: RawTarget,
+        },
+        "log-barrier" => LogBarrier { a: Vec<f64> },
+        "double-well" => DoubleWell {
+            sigma_nu: Vec<Vec<f64>>,
+            target: RawTarget,
+        },
+        "observation" => Observation {
+            sigma_nu: Vec<Vec<f64>>,
+            measurement: RawMeasurement,
+            observations: RawObservations,
+        },
+    }
 }
 
-#[derive(Deserialize)]
-#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
-pub(super) enum RawTarget {
-    Constant {
-        value: Vec<f64>,
-    },
-    Tanh {
-        scale: Vec<f64>,
-        rate: f64,
-        center: f64,
-    },
+tagged! {
+    /// `potential.target`.
+    RawTarget {
+        "constant" => Constant { value: Vec<f64> },
+        "tanh" => Tanh {
+            scale: Vec<f64>,
+            rate: f64,
+            center: f64,
+        },
+    }
 }
 
-#[derive(Deserialize)]
-#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
-pub(super) enum RawMeasurement {
-    Linear { c: Vec<Vec<f64>> },
-    RangeBearing { origin: [f64; 2] },
-    Ranges { origins: Vec<[f64; 2]> },
+tagged! {
+    /// `potential.measurement`.
+    RawMeasurement {
+        "linear" => Linear { c: Vec<Vec<f64>> },
+        "range-bearing" => RangeBearing { origin: [f64; 2] },
+        "ranges" => Ranges { origins: Vec<[f64; 2]> },
+    }
 }
 
 #[derive(Deserialize)]

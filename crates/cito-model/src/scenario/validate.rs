@@ -3,10 +3,10 @@
 //! `builtin` module), into a [`Scenario`]. Fields are checked in file order, so the
 //! first error reported is the first one in the file.
 
-use super::fields::{BuildResult, Builder};
+use super::fields::{BuildResult, Builder, refused_pivot};
 use super::toml_types::{RawControl, RawScenario};
-use super::{LoadOptions, Scenario};
-use crate::dense::{cholesky_lower, identity, spd_inverse_from_cholesky};
+use super::{LoadOptions, MAX_STEPS, Scenario};
+use crate::dense::{PIVOT_REL_TOL, cholesky_lower_checked, identity, spd_inverse_from_cholesky};
 use crate::traits::ModelSpec;
 
 /// The control matrices `B` (`m × p`), `R` (`p × p`) and the control names.
@@ -37,6 +37,20 @@ impl Builder<'_> {
                 "time.steps"
             };
             return Err(self.err(field, "must be at least 1"));
+        }
+        if steps > MAX_STEPS {
+            let field = if options.steps.is_some() {
+                "--steps"
+            } else {
+                "time.steps"
+            };
+            return Err(self.err(
+                field,
+                format!(
+                    "must be at most {MAX_STEPS} (every command keeps one row per step in \
+                     memory), found {steps}"
+                ),
+            ));
         }
 
         // State.
@@ -119,10 +133,14 @@ impl Builder<'_> {
                 brb[i * m + j] = s;
             }
         }
-        if cholesky_lower(&brb, m).is_none() {
+        if let Err(e) = cholesky_lower_checked(&brb, m, PIVOT_REL_TOL) {
             return Err(self.err(
                 "control.b",
-                format!("B R⁻¹ Bᵀ must be invertible: B ({m} × {p}) needs full row rank {m}"),
+                format!(
+                    "B R⁻¹ Bᵀ must be invertible: B ({m} × {p}) needs full row rank {m}, but \
+                     B R⁻¹ Bᵀ is not positive definite: {}",
+                    refused_pivot(&e)
+                ),
             ));
         }
         let control_names = match control.names {

@@ -1,327 +1,21 @@
-//! The closed-loop sampler: the paper's sample paths (Figs. 2–7, MODEL.md §4.3).
-//!
-//! Every path starts at `x̂₀` carrying `P_i = P₀` (or, by option, `x₀ ~ N(x̂₀, P₀)`).
-//! Each step runs prediction + update (with the counter term) from the path's own
-//! state, with the Jacobians at its own state:
-//!
-//! ```text
-//! x̂⁻ = x_i + f(t_k, x_i) Δt,   P⁻ = F P_i Fᵀ + Q Δt
-//! S = Σ_ν/Δt + H P⁻ Hᵀ,   K = P⁻ Hᵀ S⁻¹,   x̂⁺ = x̂⁻ + K Σ_ν g
-//! P⁺ = (I − KH) P⁻ (I − KH)ᵀ + K (Σ_ν/Δt) Kᵀ,   u_i = G (x̂⁺ − x̂⁻)
-//! ```
-//!
-//! records `u_i`, draws `x_i ← N(x̂⁺, P⁺)` and keeps `P_i ← P⁺`. A path whose update
-//! fails (domain, not positive definite, non-finite) is counted and dropped from the
-//! statistics from then on, or stops the run in strict mode. Without a potential `P_i`
-//! only grows, so such a model is refused.
-//!
-//! The 2-D case with a 2-D residual and control (all the paper's scenarios) runs a
-//! batched structure-of-arrays kernel over chunks of paths: the model is called once
-//! per chunk ([`Drift::eval_jacobian_block`], [`Potential::linearize_block`], so the
-//! time-dependent parts such as `sin(ωt)` and `d(t)` are computed once), then the
-//! 2 × 2 Riccati algebra runs lane by lane in branch-free code that vectorises;
-//! failures become a per-lane code handled after the chunk. Other dimensions run the
-//! per-path kernel of [`crate::kernels`] with run-time dimensions. Both are tested
-//! against the faer reference of `cito-moments` (`tests/kernel_vs_moments.rs`).
+//! The batched closed-loop kernel for `m = n = p = 2` (all the paper's scenarios):
+//! chunks of paths in structure-of-arrays form, one batched model call per chunk
+//! ([`chunk_2x2`]), then the 2 × 2 Riccati algebra lane by lane in branch-free code
+//! that vectorises ([`riccati_lanes`]), and the block step that runs it chunk by chunk.
 
-use crate::kernels::{
-    Dims, Dynamic, cholesky_in_place, cholesky_solve, mul, mul_t, packed_index, split_cols,
-    split_cols_mut,
-};
-use crate::{BlockRange, BlockReport, FailureKind, Reference, SampleError, Sampler, SamplerInfo};
-use cito_model::dense::add_lower_times;
+use super::failure::{CODE_DOMAIN, CODE_NON_FINITE, CODE_NOT_PD, failure_kind, first_failure};
+use super::{ClosedLoopBlock, ClosedLoopSetup};
+use crate::SampleError;
+use crate::kernels::{split_cols, split_cols_mut};
 use cito_model::traits::LinearizationMut;
 use cito_model::{Drift, Model, ModelSpec, Potential};
-use cito_paths::BlockNormals;
-
-/// Scratch of one path update, sized once per block.
-#[derive(Debug, Clone)]
-struct Scratch {
-    x: Vec<f64>,
-    f: Vec<f64>,
-    jf: Vec<f64>,
-    tmp: Vec<f64>,
-    pp: Vec<f64>,
-    l: Vec<f64>,
-    h: Vec<f64>,
-    g: Vec<f64>,
-    w: Vec<f64>,
-    sig: Vec<f64>,
-    s: Vec<f64>,
-    kt: Vec<f64>,
-    nu: Vec<f64>,
-    xu: Vec<f64>,
-    a: Vec<f64>,
-    p: Vec<f64>,
-    u: Vec<f64>,
-    eps: Vec<f64>,
-}
-
-impl Scratch {
-    fn new(m: usize, n: usize, p: usize) -> Self {
-        let v = |k| vec![0.0; k];
-        Scratch {
-            x: v(m),
-            f: v(m),
-            jf: v(m * m),
-            tmp: v(m * m.max(n)),
-            pp: v(m * m),
-            l: v(n),
-            h: v(n * m),
-            g: v(n),
-            w: v(n * n),
-            sig: v(n * n),
-            s: v(n * n),
-            kt: v(n * m),
-            nu: v(n),
-            xu: v(m),
-            a: v(m * m),
-            p: v(m * m),
-            u: v(p),
-            eps: v(m),
-        }
-    }
-}
-
-/// The closed-loop sampler (its per-run constants: the control map and the start).
-#[derive(Debug, Clone)]
-pub struct ClosedLoop {
-    setup: ClosedLoopSetup,
-}
-
-/// Its registration.
-pub static INFO: SamplerInfo = SamplerInfo {
-    name: "closed-loop",
-    about: "each path carries its own covariance and control input (the paper's figures)",
-    reference: Reference::ClosedLoop,
-    interacting: false,
-    control: true,
-};
-
-impl ClosedLoop {
-    /// Checks that the model has a potential and precomputes the control map.
-    /// `drawn`: start paths from `N(x̂₀, P₀)` instead of at `x̂₀`.
-    pub fn new<M: Model>(model: &M, drawn: bool) -> Result<Self, SampleError> {
-        Ok(ClosedLoop {
-            setup: ClosedLoopSetup::new(model, drawn)?,
-        })
-    }
-
-    /// The per-run constants.
-    pub fn setup(&self) -> &ClosedLoopSetup {
-        &self.setup
-    }
-}
-
-impl<M: Model> Sampler<M> for ClosedLoop {
-    type Block = ClosedLoopBlock;
-
-    fn info(&self) -> &'static SamplerInfo {
-        &INFO
-    }
-
-    fn init(&self, model: &M, range: BlockRange) -> ClosedLoopBlock {
-        ClosedLoopBlock::init(model, &self.setup, range)
-    }
-
-    fn step(
-        &self,
-        model: &M,
-        b: &mut ClosedLoopBlock,
-        k: usize,
-        strict: bool,
-    ) -> Result<(), SampleError> {
-        b.step(model, &self.setup, k, strict)
-    }
-
-    /// The live paths' states and, after the first step, their controls.
-    fn report<'a>(&self, b: &'a ClosedLoopBlock, k: usize) -> BlockReport<'a> {
-        BlockReport {
-            live: (b.n_failed > 0).then_some(&b.live[..]),
-            control: (k > 0).then_some(&b.u[..]),
-            n_failed: b.n_failed,
-            ..BlockReport::states(b.range, b.m, &b.x)
-        }
-    }
-}
-
-/// The per-run constants of the update: `G = R⁻¹Bᵀ(BR⁻¹Bᵀ)⁻¹` (`p × m`, row-major).
-#[derive(Debug, Clone)]
-pub struct ClosedLoopSetup {
-    control: Vec<f64>,
-    drawn: bool,
-}
-
-impl ClosedLoopSetup {
-    /// Checks that the model has a potential and precomputes the control map.
-    /// `drawn`: start paths from `N(x̂₀, P₀)` instead of at `x̂₀`.
-    pub fn new<M: Model>(model: &M, drawn: bool) -> Result<Self, SampleError> {
-        if model.potential().is_none() {
-            return Err(SampleError::NoPotential);
-        }
-        let spec = model.spec();
-        let g = cito_moments::ControlMap::new(spec);
-        let (p, m) = (spec.control_dim(), spec.dim());
-        let control = (0..p * m).map(|k| g.matrix()[(k / m, k % m)]).collect();
-        Ok(ClosedLoopSetup { control, drawn })
-    }
-}
-
-/// One prediction + update from `(s.x, s.p)` at step `k`, leaving `x̂⁺` in `s.xu`,
-/// `P⁺` in `s.p` and `u` in `s.u`.
-#[inline(always)]
-fn update_path<D: Dims, M: Model>(
-    d: D,
-    model: &M,
-    pot: &M::Potential,
-    g_ctrl: &[f64],
-    k: usize,
-    s: &mut Scratch,
-) -> Result<(), FailureKind> {
-    let (m, n, p) = (d.m(), d.n(), d.p());
-    let spec = model.spec();
-    let dt = spec.dt;
-    let t = spec.time(k);
-    model.drift().eval(t, &s.x[..m], &mut s.f[..m]);
-    model.drift().jacobian(t, &s.x[..m], &mut s.jf[..m * m]);
-    // Prediction.
-    for i in 0..m {
-        s.xu[i] = s.x[i] + s.f[i] * dt; // x̂⁻, kept in xu until the update adds to it
-        for j in 0..m {
-            s.jf[i * m + j] = if i == j { 1.0 } else { 0.0 } + s.jf[i * m + j] * dt; // F
-        }
-    }
-    mul(&s.jf[..m * m], &s.p[..m * m], &mut s.tmp[..m * m], m, m, m);
-    mul_t(&s.tmp[..m * m], &s.jf[..m * m], &mut s.pp[..m * m], m, m, m);
-    for i in 0..m * m {
-        s.pp[i] += spec.q[i] * dt;
-    }
-    // Linearisation of the potential at x̂⁻.
-    let at = spec.at(k + 1);
-    pot.residual(at, &s.xu[..m], &mut s.l[..n]);
-    if !s.l[..n].iter().all(|v| v.is_finite()) {
-        return Err(FailureKind::NonFinite);
-    }
-    let v0 = pot.value(at, &s.l[..n]);
-    if v0.is_nan() {
-        return Err(FailureKind::NonFinite);
-    }
-    if v0.is_infinite() {
-        return Err(FailureKind::Domain);
-    }
-    pot.residual_jacobian(at, &s.xu[..m], &mut s.h[..n * m]);
-    for v in &mut s.h[..n * m] {
-        *v = -*v; // H = −∂l/∂x
-    }
-    pot.gradient(at, &s.l[..n], &mut s.g[..n]);
-    pot.hessian(at, &s.l[..n], &mut s.w[..n * n]);
-    // Σ_ν = W⁻¹.
-    if !cholesky_in_place(&mut s.w[..n * n], n) {
-        return Err(FailureKind::NotPositiveDefinite);
-    }
-    for i in 0..n * n {
-        s.sig[i] = if i % (n + 1) == 0 { 1.0 } else { 0.0 };
-    }
-    cholesky_solve(&s.w[..n * n], &mut s.sig[..n * n], n, n);
-    // S = Σ_ν/Δt + H P⁻ Hᵀ, with tmp = H P⁻ (n × m).
-    mul(&s.h[..n * m], &s.pp[..m * m], &mut s.tmp[..n * m], n, m, m);
-    mul_t(&s.tmp[..n * m], &s.h[..n * m], &mut s.s[..n * n], n, m, n);
-    for i in 0..n * n {
-        s.s[i] += s.sig[i] / dt;
-    }
-    if !cholesky_in_place(&mut s.s[..n * n], n) {
-        return Err(FailureKind::NotPositiveDefinite);
-    }
-    // Kᵀ = S⁻¹ H P⁻ (n × m).
-    s.kt[..n * m].copy_from_slice(&s.tmp[..n * m]);
-    cholesky_solve(&s.s[..n * n], &mut s.kt[..n * m], n, m);
-    // ν = Σ_ν g; x̂⁺ = x̂⁻ + K ν.
-    mul(&s.sig[..n * n], &s.g[..n], &mut s.nu[..n], n, n, 1);
-    let mut delta = [0.0; 64];
-    let delta = if m <= 64 {
-        &mut delta[..m]
-    } else {
-        &mut s.tmp[..m]
-    };
-    for i in 0..m {
-        let mut acc = 0.0;
-        for r in 0..n {
-            acc += s.kt[r * m + i] * s.nu[r];
-        }
-        delta[i] = acc;
-    }
-    // u = G (x̂⁺ − x̂⁻).
-    mul(g_ctrl, delta, &mut s.u[..p], p, m, 1);
-    for i in 0..m {
-        s.xu[i] += delta[i];
-    }
-    // A = I − K H;  P⁺ = A P⁻ Aᵀ + K (Σ_ν/Δt) Kᵀ.
-    for i in 0..m {
-        for j in 0..m {
-            let mut acc = 0.0;
-            for r in 0..n {
-                acc += s.kt[r * m + i] * s.h[r * m + j];
-            }
-            s.a[i * m + j] = if i == j { 1.0 } else { 0.0 } - acc;
-        }
-    }
-    mul(&s.a[..m * m], &s.pp[..m * m], &mut s.tmp[..m * m], m, m, m);
-    mul_t(&s.tmp[..m * m], &s.a[..m * m], &mut s.p[..m * m], m, m, m);
-    // K (Σ_ν/Δt) Kᵀ with K = Ktᵀ: Σ_{r,q} Kt[r,i] Σ[r,q] Kt[q,j] / Δt.
-    mul(
-        &s.sig[..n * n],
-        &s.kt[..n * m],
-        &mut s.tmp[..n * m],
-        n,
-        n,
-        m,
-    );
-    for i in 0..m {
-        for j in 0..m {
-            let mut acc = 0.0;
-            for r in 0..n {
-                acc += s.kt[r * m + i] * s.tmp[r * m + j];
-            }
-            s.p[i * m + j] += acc / dt;
-        }
-    }
-    for i in 0..m {
-        for j in 0..i {
-            let v = 0.5 * (s.p[i * m + j] + s.p[j * m + i]);
-            s.p[i * m + j] = v;
-            s.p[j * m + i] = v;
-        }
-    }
-    if !s.xu[..m]
-        .iter()
-        .chain(&s.p[..m * m])
-        .chain(&s.u[..p])
-        .all(|v| v.is_finite())
-    {
-        return Err(FailureKind::NonFinite);
-    }
-    Ok(())
-}
 
 /// Paths per chunk of the batched 2-D kernel: its scratch (23 arrays) stays in L1.
 const CHUNK: usize = 64;
 
-/// Failure codes of the batched kernel's lanes (0: the update succeeded).
-const CODE_NON_FINITE: u64 = 1;
-const CODE_DOMAIN: u64 = 2;
-const CODE_NOT_PD: u64 = 3;
-
-fn failure_kind(code: u64) -> FailureKind {
-    match code {
-        CODE_DOMAIN => FailureKind::Domain,
-        CODE_NOT_PD => FailureKind::NotPositiveDefinite,
-        _ => FailureKind::NonFinite,
-    }
-}
-
 /// The per-step constants of the batched 2-D kernel.
 #[derive(Debug, Clone, Copy)]
-struct Consts2 {
+pub(super) struct Consts2 {
     dt: f64,
     inv_dt: f64,
     /// `Q Δt`: (0,0), the symmetrised (0,1), (1,1).
@@ -331,7 +25,7 @@ struct Consts2 {
 }
 
 impl Consts2 {
-    fn new(spec: &ModelSpec, control: &[f64]) -> Self {
+    pub(super) fn new(spec: &ModelSpec, control: &[f64]) -> Self {
         let dt = spec.dt;
         let q = &spec.q;
         Consts2 {
@@ -348,11 +42,11 @@ impl Consts2 {
 /// column indices), the intermediates between the passes of [`riccati_lanes`], and the
 /// per-lane failure codes.
 #[derive(Debug, Clone)]
-struct Chunk2 {
+pub(super) struct Chunk2 {
     buf: Vec<f64>,
     mid: Vec<f64>,
     out: Vec<f64>,
-    code: Vec<u64>,
+    pub(super) code: Vec<u64>,
 }
 
 /// Columns of [`Chunk2::buf`]: the chunk's states `x` (copied out of the block),
@@ -383,7 +77,7 @@ const O_U: usize = 5;
 const OUT_COLS: usize = 7;
 
 impl Chunk2 {
-    fn new() -> Self {
+    pub(super) fn new() -> Self {
         Chunk2 {
             buf: vec![0.0; COLS * CHUNK],
             mid: vec![0.0; MID_COLS * CHUNK],
@@ -394,12 +88,12 @@ impl Chunk2 {
 }
 
 /// One chunk's view of the block's state arrays.
-struct Lanes2<'a> {
-    x: [&'a mut [f64]; 2],
+pub(super) struct Lanes2<'a> {
+    pub(super) x: [&'a mut [f64]; 2],
     /// Packed `P`: (0,0), (0,1), (1,1).
-    cov: [&'a mut [f64]; 3],
-    u: [&'a mut [f64]; 2],
-    eps: [&'a [f64]; 2],
+    pub(super) cov: [&'a mut [f64]; 3],
+    pub(super) u: [&'a mut [f64]; 2],
+    pub(super) eps: [&'a [f64]; 2],
 }
 
 /// `a > 0` and finite: a Cholesky pivot that passes.
@@ -411,7 +105,7 @@ fn pivot_ok(a: f64) -> bool {
 /// One step of the closed-loop update for a chunk of paths with `m = n = p = 2`:
 /// the batched model calls (drift and Jacobian, the potential's linearisation at
 /// `x̂⁻`), then [`riccati_lanes`].
-fn chunk_2x2<M: Model>(
+pub(super) fn chunk_2x2<M: Model>(
     model: &M,
     pot: &M::Potential,
     c: &Consts2,
@@ -524,18 +218,6 @@ fn blend(ok: bool, new: f64, old: f64) -> f64 {
     f64::from_bits((new.to_bits() & m) | (old.to_bits() & !m))
 }
 
-/// `code` unless it is 0 (an earlier check failed first), else `fail` if `bad`.
-#[inline(always)]
-fn first_failure(code: u64, bad: bool, fail: u64) -> u64 {
-    if code != 0 {
-        code
-    } else if bad {
-        fail
-    } else {
-        0
-    }
-}
-
 /// The prediction, update, control and draw of every lane of a chunk, in
 /// straight-line, branch-free code that the loop vectoriser turns into 4-wide AVX2.
 /// The Riccati algebra is that of [`update_path`] written out for 2 × 2 matrices:
@@ -561,6 +243,8 @@ fn first_failure(code: u64, bad: bool, fail: u64) -> u64 {
 /// the vectoriser): they run on from their last good state, are never counted again
 /// (the caller only looks at the codes of live paths) and are never observed
 /// (statistics and recorded paths skip them).
+///
+/// [`update_path`]: super::general::update_path
 #[inline(never)]
 fn riccati_lanes<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
     c: &Consts2,
@@ -766,148 +450,9 @@ fn riccati_lanes<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
     }
 }
 
-/// The result of one noise-free closed-loop update of a single path
-/// ([`ClosedLoopBlock::update_single`]).
-#[derive(Debug, Clone, PartialEq)]
-pub struct SingleUpdate {
-    /// `x̂⁺` (length `m`).
-    pub mean: Vec<f64>,
-    /// `P⁺` (`m × m`, row-major).
-    pub cov: Vec<f64>,
-    /// The control input `u` (length `p`).
-    pub control: Vec<f64>,
-}
-
-/// One block of closed-loop paths.
-#[derive(Debug, Clone)]
-pub struct ClosedLoopBlock {
-    range: BlockRange,
-    m: usize,
-    n_res: usize,
-    p: usize,
-    x: Vec<f64>,
-    /// Packed upper triangles of the path covariances, `m(m+1)/2` arrays of `n`.
-    cov: Vec<f64>,
-    u: Vec<f64>,
-    eps: Vec<f64>,
-    live: Vec<bool>,
-    n_failed: u64,
-    normals: BlockNormals,
-    scratch: Scratch,
-    /// Scratch of the batched kernel (`m = n = p = 2` only).
-    chunk: Option<Chunk2>,
-}
-
 impl ClosedLoopBlock {
-    /// Paths at `x̂₀` (or drawn from `N(x̂₀, P₀)`), each carrying `P₀`.
-    pub fn init<M: Model>(model: &M, setup: &ClosedLoopSetup, range: BlockRange) -> Self {
-        let spec = model.spec();
-        let (m, n) = (spec.dim(), range.n);
-        let n_res = model.potential().map_or(0, |p| p.residual_dim());
-        let p = spec.control_dim();
-        let mut normals = BlockNormals::new(range.seed, range.first_path, n);
-        let start = if setup.drawn {
-            crate::em::Start::Drawn
-        } else {
-            crate::em::Start::Point(&spec.mean0)
-        };
-        let (x, eps) = crate::em::start_states(spec, &mut normals, start, n);
-        let packed = m * (m + 1) / 2;
-        let mut cov = vec![0.0; packed * n];
-        for i in 0..m {
-            for j in i..m {
-                cov[packed_index(i, j, m) * n..][..n].fill(spec.cov0[i * m + j]);
-            }
-        }
-        ClosedLoopBlock {
-            range,
-            m,
-            n_res,
-            p,
-            x,
-            cov,
-            u: vec![0.0; p * n],
-            eps,
-            live: vec![true; n],
-            n_failed: 0,
-            normals,
-            scratch: Scratch::new(m, n_res, p),
-            chunk: ((m, n_res, p) == (2, 2, 2)).then(Chunk2::new),
-        }
-    }
-
-    /// A test hook: one noise-free step `k → k + 1` of a single path at state `x`
-    /// carrying covariance `p` (`m × m`, row-major), through the same kernel that
-    /// [`step`](Self::step) runs for this model's dimensions. Returns `x̂⁺`, `P⁺` and
-    /// `u`, or the failure that would drop the path.
-    pub fn update_single<M: Model>(
-        model: &M,
-        setup: &ClosedLoopSetup,
-        k: usize,
-        x: &[f64],
-        p: &[f64],
-    ) -> Result<SingleUpdate, FailureKind> {
-        let pot = model
-            .potential()
-            .expect("ClosedLoopSetup checked the potential");
-        let m = model.spec().dim();
-        let (n_res, np) = (pot.residual_dim(), model.spec().control_dim());
-        assert!(x.len() == m && p.len() == m * m, "x is m, p is m × m");
-        if (m, n_res, np) == (2, 2, 2) {
-            let c = Consts2::new(model.spec(), &setup.control);
-            let mut sc = Chunk2::new();
-            let (mut xa, mut xb) = ([x[0]], [x[1]]);
-            let (mut p00, mut p01, mut p11) = ([p[0]], [0.5 * (p[1] + p[2])], [p[3]]);
-            let (mut ua, mut ub) = ([0.0], [0.0]);
-            let zero = [0.0];
-            let lanes = Lanes2 {
-                x: [&mut xa, &mut xb],
-                cov: [&mut p00, &mut p01, &mut p11],
-                u: [&mut ua, &mut ub],
-                eps: [&zero, &zero],
-            };
-            chunk_2x2(model, pot, &c, k, &mut sc, lanes);
-            return match sc.code[0] {
-                0 => Ok(SingleUpdate {
-                    mean: vec![xa[0], xb[0]],
-                    cov: vec![p00[0], p01[0], p01[0], p11[0]],
-                    control: vec![ua[0], ub[0]],
-                }),
-                code => Err(failure_kind(code)),
-            };
-        }
-        let d = Dynamic { m, n: n_res, p: np };
-        let mut s = Scratch::new(m, n_res, np);
-        s.x.copy_from_slice(x);
-        s.p.copy_from_slice(p);
-        update_path(d, model, pot, &setup.control, k, &mut s)?;
-        s.a.copy_from_slice(&s.p);
-        if !cholesky_in_place(&mut s.a, m) {
-            return Err(FailureKind::NotPositiveDefinite);
-        }
-        Ok(SingleUpdate {
-            mean: s.xu,
-            cov: s.p,
-            control: s.u,
-        })
-    }
-
-    /// Advances every live path from step `k` to `k + 1`.
-    pub fn step<M: Model>(
-        &mut self,
-        model: &M,
-        setup: &ClosedLoopSetup,
-        k: usize,
-        strict: bool,
-    ) -> Result<(), SampleError> {
-        match (self.m, self.n_res, self.p) {
-            (2, 2, 2) => self.step_2x2(model, setup, k, strict),
-            (m, n, p) => self.step_with(Dynamic { m, n, p }, model, setup, k, strict),
-        }
-    }
-
     /// [`step`](Self::step) for `m = n = p = 2`: the batched kernel, chunk by chunk.
-    fn step_2x2<M: Model>(
+    pub(super) fn step_2x2<M: Model>(
         &mut self,
         model: &M,
         setup: &ClosedLoopSetup,
@@ -958,91 +503,5 @@ impl ClosedLoopBlock {
             c0 = r.end;
         }
         Ok(())
-    }
-
-    fn step_with<D: Dims, M: Model>(
-        &mut self,
-        d: D,
-        model: &M,
-        setup: &ClosedLoopSetup,
-        k: usize,
-        strict: bool,
-    ) -> Result<(), SampleError> {
-        let pot = model.potential().ok_or(SampleError::NoPotential)?;
-        let (m, p, nb) = (d.m(), d.p(), self.range.n);
-        self.normals.fill(m, &mut self.eps);
-        let s = &mut self.scratch;
-        for i in 0..nb {
-            if !self.live[i] {
-                continue;
-            }
-            for a in 0..m {
-                s.x[a] = self.x[a * nb + i];
-                s.eps[a] = self.eps[a * nb + i];
-                for b in a..m {
-                    let v = self.cov[packed_index(a, b, m) * nb + i];
-                    s.p[a * m + b] = v;
-                    s.p[b * m + a] = v;
-                }
-            }
-            let mut result = update_path(d, model, pot, &setup.control, k, s);
-            if result.is_ok() {
-                // Draw x ← x̂⁺ + chol(P⁺) ε.
-                s.a[..m * m].copy_from_slice(&s.p[..m * m]);
-                if cholesky_in_place(&mut s.a[..m * m], m) {
-                    s.x[..m].copy_from_slice(&s.xu[..m]);
-                    add_lower_times(&mut s.x, &s.a, 1.0, &s.eps, m, 1);
-                    if !s.x[..m].iter().all(|v| v.is_finite()) {
-                        result = Err(FailureKind::NonFinite);
-                    }
-                } else {
-                    result = Err(FailureKind::NotPositiveDefinite);
-                }
-            }
-            match result {
-                Ok(()) => {
-                    for a in 0..m {
-                        self.x[a * nb + i] = s.x[a];
-                        for b in a..m {
-                            self.cov[packed_index(a, b, m) * nb + i] = s.p[a * m + b];
-                        }
-                    }
-                    for c in 0..p {
-                        self.u[c * nb + i] = s.u[c];
-                    }
-                }
-                Err(kind) => {
-                    self.live[i] = false;
-                    self.n_failed += 1;
-                    if strict {
-                        return Err(SampleError::PathFailed {
-                            step: k + 1,
-                            path: self.range.first_path + i as u64,
-                            kind,
-                        });
-                    }
-                }
-            }
-        }
-        Ok(())
-    }
-
-    /// The path covariance of block-local path `i` (`m × m`, row-major).
-    pub fn path_covariance(&self, i: usize) -> Vec<f64> {
-        let (m, n) = (self.m, self.range.n);
-        let mut out = vec![0.0; m * m];
-        for a in 0..m {
-            for b in a..m {
-                let v = self.cov[packed_index(a, b, m) * n + i];
-                out[a * m + b] = v;
-                out[b * m + a] = v;
-            }
-        }
-        out
-    }
-
-    /// The block's path range.
-    pub fn range(&self) -> BlockRange {
-        self.range
     }
 }

@@ -1,0 +1,33 @@
+//! The engine flags shared by `run`, `validate` and `expect` (one meaning per name).
+
+use cito_stats::Resampler;
+
+/// How the engine runs: threads, steps, block. None of them changes a result except
+/// `--steps` (the horizon) and `--block` (the merge order, hence the rounding).
+#[derive(Debug, Clone, clap::Args)]
+pub(crate) struct EngineFlags {
+    /// Worker threads (default: one per core). Never changes the output.
+    #[arg(long)]
+    pub(crate) threads: Option<usize>,
+    /// Number of steps K (overrides the scenario's `time.steps`).
+    #[arg(long)]
+    pub(crate) steps: Option<usize>,
+    /// Paths per block: the unit of parallel work and of the statistics' merge order
+    /// (recorded in the output; a different block size gives different rounding).
+    #[arg(long, default_value_t = 4096)]
+    pub(crate) block: usize,
+}
+
+/// The samplers' options (each sampler reads only its own).
+#[derive(Debug, Clone, clap::Args)]
+pub(crate) struct SamplerFlags {
+    /// Weighted: resample when ESS < R·N (0 never, 1 every step).
+    #[arg(long, default_value_t = 0.5)]
+    pub(crate) resample_threshold: f64,
+    /// Weighted: systematic | stratified | multinomial | residual.
+    #[arg(long, default_value = "systematic")]
+    pub(crate) resampler: Resampler,
+    /// Closed-loop: draw x₀ ~ N(x̂₀, P₀) instead of starting every path at x̂₀.
+    #[arg(long)]
+    pub(crate) closed_loop_drawn: bool,
+}
