@@ -1,5 +1,5 @@
-//! The examples run and do what they say: `examples/van_der_pol.rs` is built (a no-op
-//! when `cargo test` has just built it), run with a temporary output path, and its
+//! The examples run and do what they say: `examples/van_der_pol.rs` (as `cargo test`
+//! builds it; built here only when it is missing), run with a temporary output path, and its
 //! Parquet table read back.
 
 use cito::io::ReadTable;
@@ -17,6 +17,14 @@ fn example(name: &str) -> PathBuf {
         .and_then(|deps| deps.parent())
         .expect("<target>/<profile>/deps");
     let target_dir = profile_dir.parent().expect("<target>/<profile>");
+    let path = profile_dir
+        .join("examples")
+        .join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
+    // `cargo test` builds the package's examples with the tests: use that binary. A
+    // nested `cargo build` would see other environment variables and rebuild crates.
+    if path.is_file() {
+        return path;
+    }
     let mut build = Command::new(env!("CARGO"));
     build
         .current_dir(env!("CARGO_MANIFEST_DIR"))
@@ -34,9 +42,6 @@ fn example(name: &str) -> PathBuf {
     }
     let status = build.status().expect("cargo runs");
     assert!(status.success(), "cargo build --example {name} failed");
-    let path = profile_dir
-        .join("examples")
-        .join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
     assert!(path.is_file(), "{} is missing", path.display());
     path
 }
