@@ -152,7 +152,7 @@ for s in "${SCENARIOS[@]}"; do
         # With recorded paths (5 paths, every 7th step and the last one: 60 % 7 ≠ 0).
         c "run-$s-$m-paths" 0 run "$(sc "$s")" --sampler "$m" "${SIZE[@]}" \
             --out "out/run-$s-$m-p.parquet" --paths-out "out/run-$s-$m-paths.parquet" \
-            --keep 5 --every 7
+            --paths-keep 5 --paths-every 7
         # Several blocks, 1 and 2 threads (the two files must also be equal to each
         # other; --compare of two binaries checks each against its twin of the baseline).
         for t in 1 2; do
@@ -162,7 +162,7 @@ for s in "${SCENARIOS[@]}"; do
         # A block that is not a multiple of the SIMD width, and a partial last block.
         c "run-$s-$m-b999" 0 run "$(sc "$s")" --sampler "$m" "${SIZE[@]}" \
             --block 999 --threads 2 --out "out/run-$s-$m-b999.parquet" \
-            --paths-out "out/run-$s-$m-b999-paths.parquet" --keep 3 --every 10
+            --paths-out "out/run-$s-$m-b999-paths.parquet" --paths-keep 3 --paths-every 10
     done
 done
 
@@ -171,7 +171,7 @@ for s in paper-quadratic-target linear-target paper-log-barrier; do
     for r in systematic stratified multinomial residual; do
         c "run-$s-weighted-$r" 0 run "$(sc "$s")" --sampler weighted "${SIZE[@]}" \
             --block 1000 --resampler "$r" --out "out/run-$s-weighted-$r.parquet" \
-            --paths-out "out/run-$s-weighted-$r-paths.parquet" --keep 4 --every 5
+            --paths-out "out/run-$s-weighted-$r-paths.parquet" --paths-keep 4 --paths-every 5
     done
 done
 for th in 0 1 0.9; do
@@ -185,14 +185,14 @@ done
 for s in linear-free paper-free; do
     c "run-$s-weighted" 0 run "$(sc "$s")" --sampler weighted "${SIZE[@]}" --block 1000 \
         --out "out/run-$s-weighted.parquet" --paths-out "out/run-$s-weighted-paths.parquet" \
-        --keep 3 --every 9
+        --paths-keep 3 --paths-every 9
 done
 
 # ---- closed-loop from drawn starts, on every scenario with a potential; --strict on one.
 for s in "${POTENTIAL[@]}"; do
     c "run-$s-closed-loop-drawn" 0 run "$(sc "$s")" --sampler closed-loop "${SIZE[@]}" \
         --block 1000 --closed-loop-drawn --out "out/run-$s-closed-loop-drawn.parquet" \
-        --paths-out "out/run-$s-closed-loop-drawn-paths.parquet" --keep 4 --every 6
+        --paths-out "out/run-$s-closed-loop-drawn-paths.parquet" --paths-keep 4 --paths-every 6
 done
 c run-paper-quadratic-target-closed-loop-strict 0 run "$(sc paper-quadratic-target)" \
     --sampler closed-loop "${SIZE[@]}" --strict --out out/run-pqt-cl-strict.parquet
@@ -291,8 +291,8 @@ c plot-validation-case 0 plot validation out/validate-paper.parquet --case 2 \
 # ---- cito figures at the gallery's own sizes (8 s on this machine) with the tables
 # behind the figures, and a reduced SVG set with one thread.
 STDERR_TO_LOG=1
-c figures 0 figures --out out/figures --keep-data
-c figures-small 0 figures --out out/figures-small --paths 1000 --steps 400 --format svg \
+c figures 0 figures --out-dir out/figures --keep-data
+c figures-small 0 figures --out-dir out/figures-small --paths 1000 --steps 400 --format svg \
     --threads 1 --width 800 --height 500
 STDERR_TO_LOG=0
 

@@ -472,7 +472,7 @@ fn barrier_closed_loop_failures() {
         stats.to_str().unwrap(),
         "--paths-out",
         paths.to_str().unwrap(),
-        "--keep",
+        "--paths-keep",
         "20",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));

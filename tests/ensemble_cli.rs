@@ -53,9 +53,9 @@ fn one_and_two_threads_give_identical_files() {
                 out.to_str().unwrap(),
                 "--paths-out",
                 paths.to_str().unwrap(),
-                "--keep",
+                "--paths-keep",
                 "5",
-                "--every",
+                "--paths-every",
                 "7",
             ]);
             assert!(o.status.success(), "{sampler}: {}", stderr(&o));
@@ -95,7 +95,7 @@ fn recorded_paths_do_not_depend_on_the_block_size() {
                 out.to_str().unwrap(),
                 "--paths-out",
                 paths.to_str().unwrap(),
-                "--keep",
+                "--paths-keep",
                 "200",
             ]);
             assert!(o.status.success(), "{}", stderr(&o));

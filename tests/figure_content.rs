@@ -234,7 +234,7 @@ fn gallery_svg_content() {
         "--steps",
         "200",
         "--keep-data",
-        "--out",
+        "--out-dir",
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -460,7 +460,7 @@ fn plot_commands_svg_content() {
         &d("s.parquet"),
         "--paths-out",
         &d("p.parquet"),
-        "--keep",
+        "--paths-keep",
         "20",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));

@@ -130,9 +130,9 @@ fn data() -> Data {
         &d.s("cl.parquet"),
         "--paths-out",
         &d.s("paths.parquet"),
-        "--keep",
+        "--paths-keep",
         "6",
-        "--every",
+        "--paths-every",
         "2",
         "--quiet",
     ]);
@@ -645,6 +645,7 @@ fn bad_inputs_are_named() {
             cito::io::ColumnData::U64(_) => cito::io::ColumnData::U64(vec![]),
             cito::io::ColumnData::F64(_) => cito::io::ColumnData::F64(vec![]),
             cito::io::ColumnData::Bool(_) => cito::io::ColumnData::Bool(vec![]),
+            cito::io::ColumnData::Str(_) => cito::io::ColumnData::Str(vec![]),
         };
     }
     cito::io::write_parquet_atomic(&d.p("norows.parquet"), &t, &meta).unwrap();
@@ -736,7 +737,7 @@ fn figures_writes_the_gallery() {
     let out = dir.path().join("figs");
     let o = cito(&[
         "figures",
-        "--out",
+        "--out-dir",
         out.to_str().unwrap(),
         "--paths",
         "40",
@@ -796,7 +797,7 @@ fn figures_writes_the_gallery() {
     let svg = dir.path().join("svg");
     let o = cito(&[
         "figures",
-        "--out",
+        "--out-dir",
         svg.to_str().unwrap(),
         "--paths",
         "20",

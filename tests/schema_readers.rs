@@ -201,7 +201,7 @@ fn what_cito_writes_follows_the_schema() {
             &s("e.parquet"),
             "--paths-out",
             &s("p.parquet"),
-            "--keep",
+            "--paths-keep",
             "3",
         ]);
         assert!(o.status.success(), "{}", stderr(&o));

@@ -8,9 +8,9 @@
 //! machine's speed changes between rounds.
 
 use anyhow::Result;
+use cito_engine::RunConfig;
 use cito_engine::SamplerInfo;
 use cito_engine::registry::{CLOSED_LOOP, FREE, WEIGHTED};
-use cito_engine::{RunConfig, Silent};
 use cito_model::{LoadOptions, Scenario};
 use std::path::Path;
 use std::process::ExitCode;
@@ -72,10 +72,17 @@ pub(crate) fn run(args: &BenchArgs) -> Result<ExitCode> {
         "{:<12} {:<24} {:>7} {:>10} {:>16} {:>8}",
         "sampler", "scenario", "threads", "wall s", "path-steps/s", "scaling"
     );
-    for (sampler, name, text) in CASES {
-        if args.sampler.is_some_and(|s| s != sampler) {
-            continue;
-        }
+    let selected: Vec<_> = CASES
+        .iter()
+        .filter(|(sampler, _, _)| args.sampler.is_none_or(|s| s == *sampler))
+        .collect();
+    let runs = (selected.len() * args.threads.len()) as u64 * (args.repeats as u64 + 1);
+    let bar = crate::progress::Bar::new(
+        runs.saturating_mul(args.paths)
+            .saturating_mul(args.steps as u64),
+        "cito bench",
+    );
+    for &&(sampler, name, text) in &selected {
         let path = Path::new("data/scenarios").join(format!("{name}.toml"));
         let scenario = Scenario::from_toml(
             text,
@@ -89,7 +96,7 @@ pub(crate) fn run(args: &BenchArgs) -> Result<ExitCode> {
         cfg.block = args.block;
         let run_once = |threads: usize| -> Result<f64> {
             let start = Instant::now();
-            crate::run_cmd::run_ensemble(&scenario, &cfg, Some(threads), &Silent)?;
+            crate::run_cmd::run_ensemble(&scenario, &cfg, Some(threads), &bar)?;
             Ok(start.elapsed().as_secs_f64())
         };
         for &threads in &args.threads {
@@ -106,17 +113,20 @@ pub(crate) fn run(args: &BenchArgs) -> Result<ExitCode> {
             let wall = median(walls[t].clone());
             let rate = args.paths as f64 * args.steps as f64 / wall;
             let ratios = walls[0].iter().zip(&walls[t]).map(|(b, w)| b / w).collect();
-            println!(
-                "{:<12} {:<24} {:>7} {:>10.3} {:>16.3e} {:>7.2}x",
-                sampler.name,
-                name,
-                threads,
-                wall,
-                rate,
-                median(ratios)
-            );
+            bar.suspend(|| {
+                println!(
+                    "{:<12} {:<24} {:>7} {:>10.3} {:>16.3e} {:>7.2}x",
+                    sampler.name,
+                    name,
+                    threads,
+                    wall,
+                    rate,
+                    median(ratios)
+                );
+            });
         }
     }
+    bar.finish();
     Ok(ExitCode::SUCCESS)
 }
 

@@ -16,6 +16,8 @@ use cito_paths::{DOMAIN_AUX, stream_state};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use crate::progress::Bar;
+
 /// Arguments of `cito expect`.
 #[derive(Debug, clap::Args)]
 #[command(group(clap::ArgGroup::new("starts").required(true).args(["from", "grid", "identity"])))]
@@ -81,6 +83,7 @@ struct Point<'a> {
     starts: &'a [Option<Vec<f64>>],
     cfg: ExpectConfig,
     exact: bool,
+    progress: &'a Bar,
 }
 
 struct PointOutput {
@@ -101,12 +104,13 @@ impl ModelVisitor for Point<'_> {
     type Output = Result<PointOutput>;
     fn visit<M: Model>(self, model: &M) -> Self::Output {
         let rows = forward(model)?;
-        let estimates = cito_engine::expect(
+        let estimates = cito_engine::expect_with(
             model,
             self.terminal,
             self.starts,
             log_normaliser(&rows),
             &self.cfg,
+            self.progress,
         )?;
         let m = model.spec().dim();
         let closed = match (self.exact, self.terminal.gaussian_form(m)) {
@@ -137,6 +141,7 @@ struct Identity<'a> {
     cfg: ExpectConfig,
     replicates: u64,
     particles: u64,
+    progress: &'a Bar,
 }
 
 struct IdentityOutput {
@@ -149,12 +154,13 @@ impl ModelVisitor for Identity<'_> {
     type Output = Result<IdentityOutput>;
     fn visit<M: Model>(self, model: &M) -> Self::Output {
         let rows = forward(model)?;
-        let right = cito_engine::expect(
+        let right = cito_engine::expect_with(
             model,
             self.terminal,
             &[None],
             log_normaliser(&rows),
             &self.cfg,
+            self.progress,
         )?
         .remove(0);
         let mut left = Vec::new();
@@ -162,10 +168,11 @@ impl ModelVisitor for Identity<'_> {
             let seed = stream_state(self.cfg.seed, DOMAIN_AUX, r)[0];
             let mut rc = RunConfig::new(WEIGHTED, self.particles, seed);
             rc.block = self.cfg.block;
-            left.push(cito_engine::weighted_terminal_mean(
+            left.push(cito_engine::weighted_terminal_mean_with(
                 model,
                 &rc,
                 self.terminal,
+                self.progress,
             )?);
         }
         Ok(IdentityOutput {
@@ -174,6 +181,20 @@ impl ModelVisitor for Identity<'_> {
             left,
         })
     }
+}
+
+/// An estimate whose discount weights have an ESS below this is flagged
+/// `degenerate` in the output and warned about: its standard error is no longer a
+/// reliable measure of its error (README, "Backward expectations").
+const ESS_WARNING: f64 = 100.0;
+
+/// The warning for a degenerate estimate (`what`: the start point, or the right side).
+fn degenerate_warning(what: &str, ess: f64, paths: u64) -> String {
+    format!(
+        "warning: {what}: the discount weights have an ESS of {ess:.1} of {paths} paths \
+         (below {ESS_WARNING}): the estimate has degenerated and its standard error is not \
+         reliable (use fewer steps, more paths, or a start point nearer the target)"
+    )
 }
 
 fn mean_se(v: &[f64]) -> (f64, f64) {
@@ -235,15 +256,21 @@ pub(crate) fn run(args: &ExpectArgs) -> Result<ExitCode> {
         }
     }
     let exact = scenario.is_linear_gaussian();
+    let total = (starts.len() as u64)
+        .saturating_mul(args.paths)
+        .saturating_mul(scenario.spec.steps as u64);
+    let bar = Bar::new(total, "cito expect");
     let out = cito_engine::with_threads(args.engine.threads, || {
         scenario.visit(Point {
             terminal: &terminal,
             starts: &starts,
             cfg,
             exact,
+            progress: &bar,
         })
     })?
     .with_context(|| format!("{}", args.scenario.display()))?;
+    bar.finish();
 
     println!(
         "C_0(x) = E_x[C_N(x_N) Π exp(−VΔt)] · Π N_k  ({}, N = {} steps, terminal {}, {} paths per point, seed {})",
@@ -274,6 +301,14 @@ pub(crate) fn run(args: &ExpectArgs) -> Result<ExitCode> {
             e.ess
         );
     }
+    for (j, e) in out.estimates.iter().enumerate() {
+        if e.ess < ESS_WARNING {
+            eprintln!(
+                "{}",
+                degenerate_warning(&format!("point {j}"), e.ess, args.paths)
+            );
+        }
+    }
     if let Some(path) = &args.out {
         let e = &out.estimates;
         let opt = |f: &dyn Fn(&cito_engine::Estimate) -> Option<f64>| D::opt_f64s(e.iter().map(f));
@@ -288,6 +323,7 @@ pub(crate) fn run(args: &ExpectArgs) -> Result<ExitCode> {
             Col::Ess => D::f64s(e.iter().map(|e| e.ess)),
             Col::NKilled => D::u64s(e.iter().map(|e| e.n_killed)),
             Col::NFailed => D::u64s(e.iter().map(|e| e.n_failed)),
+            Col::Degenerate => D::bools(e.iter().map(|e| e.ess < ESS_WARNING)),
         })
         .expect("the expectation table follows its schema");
         let mut meta = crate::base_metadata(TableKind::Expectation.name(), &scenario);
@@ -299,11 +335,11 @@ pub(crate) fn run(args: &ExpectArgs) -> Result<ExitCode> {
                 schema::meta::BLOCK.to_string(),
                 args.engine.block.to_string(),
             ),
-            (
-                schema::meta::STEPS.to_string(),
-                scenario.spec.steps.to_string(),
-            ),
             (expectation::EXACT.to_string(), exact.to_string()),
+            (
+                expectation::ESS_WARNING.to_string(),
+                schema::meta::number(ESS_WARNING),
+            ),
         ]);
         crate::write_table(path, &t, &meta)?;
     }
@@ -320,15 +356,23 @@ fn identity(
     if particles == 0 {
         bail!("--particles must be at least 1");
     }
+    let steps = scenario.spec.steps as u64;
+    let total = args
+        .paths
+        .saturating_add(args.replicates.saturating_mul(particles))
+        .saturating_mul(steps);
+    let bar = Bar::new(total, "cito expect --identity");
     let out = cito_engine::with_threads(args.engine.threads, || {
         scenario.visit(Identity {
             terminal,
             cfg,
             replicates: args.replicates,
             particles,
+            progress: &bar,
         })
     })?
     .with_context(|| format!("{}", args.scenario.display()))?;
+    bar.finish();
     let lefts: Vec<f64> = out.left.iter().map(|l| l.0).collect();
     let (left, left_se) = mean_se(&lefts);
     // Ẑ is unbiased on the linear scale: average the replicates' Ẑ, not their log.
@@ -369,12 +413,10 @@ fn identity(
         (out.log_z - log_zhat).exp(),
         out.log_z - log_zhat
     );
-    if out.right.ess < 100.0 {
-        println!(
-            "warning: the discount weights of the right side have an ESS of {:.1} of {} paths: \
-             the free-path estimate has degenerated and its error is not reliable (use fewer \
-             steps or more paths; Z/Ẑ above does not depend on it)",
-            out.right.ess, args.paths
+    if out.right.ess < ESS_WARNING {
+        eprintln!(
+            "{} (Z/Ẑ above does not depend on it)",
+            degenerate_warning("the right side ∫ C_0 P_0", out.right.ess, args.paths)
         );
     }
     Ok(ExitCode::SUCCESS)

@@ -12,9 +12,9 @@
 use crate::plot_cmd::{self, Input, View};
 use crate::run_cmd::paths_table;
 use anyhow::{Context, Result};
+use cito_engine::RunConfig;
 use cito_engine::SamplerInfo;
 use cito_engine::registry::{CLOSED_LOOP, FREE, WEIGHTED};
-use cito_engine::{RunConfig, Silent};
 use cito_io::ReadTable;
 use cito_io::schema::{self, TableKind};
 use cito_model::{LoadOptions, Model, ModelVisitor, Scenario};
@@ -29,7 +29,7 @@ use std::time::Instant;
 pub(crate) struct FiguresArgs {
     /// Output directory (created if missing).
     #[arg(long)]
-    out: PathBuf,
+    out_dir: PathBuf,
     /// png | svg.
     #[arg(long, default_value = "png")]
     format: Format,
@@ -155,12 +155,15 @@ impl ModelVisitor for Solve {
 }
 
 pub(crate) fn run(args: &FiguresArgs) -> Result<ExitCode> {
-    if args.out.is_file() {
-        anyhow::bail!("--out {}: is a file, not a directory", args.out.display());
+    if args.out_dir.is_file() {
+        anyhow::bail!(
+            "--out-dir {}: is a file, not a directory",
+            args.out_dir.display()
+        );
     }
     let ext = args.format.extension();
     let probe = plot_cmd::OutputArgs {
-        out: args.out.join(format!("probe.{ext}")),
+        out: args.out_dir.join(format!("probe.{ext}")),
         format: Some(args.format),
         width: args.width,
         height: Some(args.height),
@@ -173,12 +176,12 @@ pub(crate) fn run(args: &FiguresArgs) -> Result<ExitCode> {
     if args.paths == Some(0) {
         anyhow::bail!("--paths must be at least 1");
     }
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::create_dir_all(&args.out_dir)
+        .with_context(|| format!("creating {}", args.out_dir.display()))?;
     let start = Instant::now();
     let mut written = 0;
+    let mut jobs = Vec::with_capacity(JOBS.len());
     for job in &JOBS {
-        let t0 = Instant::now();
         let file = Path::new("data/scenarios").join(job.file);
         let scenario = Scenario::from_toml(
             job.text,
@@ -188,18 +191,32 @@ pub(crate) fn run(args: &FiguresArgs) -> Result<ExitCode> {
                 observations: None,
             },
         )?;
+        jobs.push((job, file, scenario));
+    }
+    let total = jobs
+        .iter()
+        .map(|(job, _, s)| args.paths.unwrap_or(job.paths) * s.spec.steps as u64)
+        .fold(0u64, u64::saturating_add);
+    let bar = crate::progress::Bar::new(total, "cito figures");
+    let say = |line: String| {
+        if !crate::progress::quiet() {
+            bar.suspend(|| eprintln!("{line}"));
+        }
+    };
+    for (job, file, scenario) in &jobs {
+        let t0 = Instant::now();
         let mut cfg = RunConfig::new(job.sampler, args.paths.unwrap_or(job.paths), job.seed);
         cfg.keep_paths = KEEP.min(cfg.paths);
         cfg.every = job.every;
-        let out = crate::run_cmd::run_ensemble(&scenario, &cfg, args.threads, &Silent)
+        let out = crate::run_cmd::run_ensemble(scenario, &cfg, args.threads, &bar)
             .with_context(|| format!("{}: the {} run failed", file.display(), job.sampler.name))?;
         let run_s = t0.elapsed().as_secs_f64();
         let rows = scenario
             .visit(Solve)
             .with_context(|| format!("{}: the difference equations failed", file.display()))?;
 
-        let meta = crate::run_cmd::ensemble_metadata(&scenario, &cfg);
-        let stats = crate::run_cmd::stats_table(&scenario, &cfg, &out.steps, None);
+        let meta = crate::run_cmd::ensemble_metadata(scenario, &cfg);
+        let stats = crate::run_cmd::stats_table(scenario, &cfg, &out.steps, None);
         let mut paths_meta = meta.clone();
         paths_meta[1].1 = TableKind::Paths.name().into();
         paths_meta.push((schema::paths::KEEP.into(), cfg.keep_paths.to_string()));
@@ -207,14 +224,14 @@ pub(crate) fn run(args: &FiguresArgs) -> Result<ExitCode> {
         let paths = out
             .paths
             .as_ref()
-            .map(|rec| paths_table(&scenario, rec))
+            .map(|rec| paths_table(scenario, rec))
             .unwrap_or_default();
-        let moments = crate::moments_cmd::moments_table(&scenario, &rows);
-        let mut moments_meta = crate::base_metadata(TableKind::Moments.name(), &scenario);
+        let moments = crate::moments_cmd::moments_table(scenario, &rows);
+        let mut moments_meta = crate::base_metadata(TableKind::Moments.name(), scenario);
         moments_meta.push((schema::moments::COUNTER_TERM.into(), "true".into()));
         moments_meta.push((schema::meta::CLOSED_LOOP_START.into(), "mean".into()));
 
-        let data_dir = args.out.join("data");
+        let data_dir = args.out_dir.join("data");
         let stats_path = data_dir.join(format!("{}-stats.parquet", job.slug));
         let paths_path = data_dir.join(format!("{}-paths.parquet", job.slug));
         let moments_path = data_dir.join(format!("{}-moments.parquet", job.slug));
@@ -273,7 +290,7 @@ pub(crate) fn run(args: &FiguresArgs) -> Result<ExitCode> {
         figs.push((format!("moments-{}.{ext}", job.slug), fig));
         let n_figs = figs.len();
         for (i, (file_name, fig)) in figs.iter().enumerate() {
-            let path = args.out.join(file_name);
+            let path = args.out_dir.join(file_name);
             let mut c = canvas;
             if i + 1 == n_figs {
                 // The moments-band figure, last: taller when it has more panels.
@@ -283,22 +300,23 @@ pub(crate) fn run(args: &FiguresArgs) -> Result<ExitCode> {
             plot_cmd::draw(fig, &c, &path)?;
             written += 1;
         }
-        eprintln!(
+        say(format!(
             "cito figures: {name}, {sampler}, N = {} × {} steps, seed {}: run {run_s:.1} s, {} figure(s) in {:.1} s total",
             cfg.paths,
             scenario.spec.steps,
             cfg.seed,
             figs.len(),
             t0.elapsed().as_secs_f64()
-        );
+        ));
         for (file_name, _) in &figs {
-            eprintln!("  {}", args.out.join(file_name).display());
+            say(format!("  {}", args.out_dir.join(file_name).display()));
         }
     }
-    eprintln!(
+    bar.finish();
+    say(format!(
         "cito figures: {written} figures in {} ({:.1} s wall)",
-        args.out.display(),
+        args.out_dir.display(),
         start.elapsed().as_secs_f64()
-    );
+    ));
     Ok(ExitCode::SUCCESS)
 }

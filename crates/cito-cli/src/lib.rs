@@ -16,6 +16,7 @@ mod moments_cmd;
 mod observe_cmd;
 mod plan_cmd;
 mod plot_cmd;
+mod progress;
 mod run_cmd;
 mod validate_cmd;
 
@@ -24,6 +25,7 @@ use cito_model::{LoadOptions, Scenario};
 use clap::{Parser, Subcommand};
 use std::path::Path;
 use std::process::ExitCode;
+use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// cito: Monte Carlo ensembles of constrained Ito processes in discrete time.
@@ -36,6 +38,9 @@ struct Cli {
     /// atomically).
     #[arg(long, global = true)]
     no_clobber: bool,
+    /// No progress bar, no summary or timing line on stderr (warnings still print).
+    #[arg(long, global = true)]
+    quiet: bool,
 }
 
 /// `--no-clobber`, read by [`check_output_path`].
@@ -72,6 +77,8 @@ enum Command {
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     NO_CLOBBER.store(cli.no_clobber, Ordering::Relaxed);
+    progress::set_quiet(cli.quiet);
+    let _ = COMMAND.set(recorded_command(std::env::args()));
     // An interrupted command leaves no temporary file and the old outputs intact.
     let _ = ctrlc::set_handler(|| {
         cito_io::remove_temporary_files();
@@ -173,13 +180,85 @@ pub(crate) fn positive_count(s: &str) -> std::result::Result<u64, String> {
     }
 }
 
-/// The metadata every output file carries.
+/// The command line of this process as [`cito_io::schema::meta::COMMAND`] records it.
+static COMMAND: OnceLock<String> = OnceLock::new();
+
+/// Flags that cannot change an output's content: left out of `cito.command`, so
+/// that the bytes do not depend on them (the thread count above all).
+const UNRECORDED_SWITCHES: &[&str] = &["--quiet", "--no-clobber"];
+/// Flags with a value left out of `cito.command`: the thread count and the output
+/// paths (where a file is written does not change what is in it).
+const UNRECORDED_VALUES: &[&str] = &["--threads", "--out", "--out-dir", "--paths-out", "--report"];
+
+/// The command line for the metadata: `cito` and the arguments as given, without
+/// [`UNRECORDED_SWITCHES`] and [`UNRECORDED_VALUES`] (in `--flag value` and
+/// `--flag=value` form); an argument with a space or a quote is single-quoted.
+fn recorded_command(args: impl Iterator<Item = String>) -> String {
+    let mut kept = vec!["cito".to_string()];
+    let mut args = args.skip(1);
+    while let Some(a) = args.next() {
+        let flag = a.split_once('=').map_or(a.as_str(), |(f, _)| f);
+        if UNRECORDED_SWITCHES.contains(&a.as_str()) {
+            continue;
+        }
+        if UNRECORDED_VALUES.contains(&flag) {
+            if flag == a {
+                args.next();
+            }
+            continue;
+        }
+        let plain = !a.is_empty()
+            && a.chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_.,:/=+@%^*".contains(c));
+        kept.push(if plain {
+            a
+        } else {
+            format!("'{}'", a.replace('\'', "'\\''"))
+        });
+    }
+    kept.join(" ")
+}
+
+/// The metadata every output file carries: version, kind, the build's git revision,
+/// the command line, the scenario (name, text, steps after `--steps`) and, for an
+/// observation scenario, the observation file and its SHA-256.
 pub(crate) fn base_metadata(kind: &str, scenario: &Scenario) -> Vec<(String, String)> {
+    use cito_io::schema::meta;
+    let mut m = metadata_head(kind);
+    m.extend([
+        (meta::SCENARIO_NAME.into(), scenario.name.clone()),
+        (meta::SCENARIO.into(), scenario.text.clone()),
+        (meta::STEPS.into(), scenario.spec.steps.to_string()),
+    ]);
+    if let Some(obs) = &scenario.observation_file {
+        m.push((
+            meta::OBSERVATIONS_FILE.into(),
+            obs.path.display().to_string(),
+        ));
+        if let Ok(bytes) = std::fs::read(&obs.path) {
+            use sha2::Digest;
+            let hex: String = sha2::Sha256::digest(&bytes)
+                .iter()
+                .map(|b| format!("{b:02x}"))
+                .collect();
+            m.push((meta::OBSERVATIONS_SHA256.into(), hex));
+        }
+    }
+    m
+}
+
+/// The first keys of every output (those that do not depend on a scenario):
+/// version, kind, git revision, command line.
+pub(crate) fn metadata_head(kind: &str) -> Vec<(String, String)> {
+    use cito_io::schema::meta;
     vec![
-        ("cito.version".into(), env!("CARGO_PKG_VERSION").into()),
-        ("cito.kind".into(), kind.into()),
-        ("cito.scenario_name".into(), scenario.name.clone()),
-        ("cito.scenario".into(), scenario.text.clone()),
+        (meta::VERSION.into(), env!("CARGO_PKG_VERSION").into()),
+        (meta::KIND.into(), kind.into()),
+        (meta::GIT_REVISION.into(), env!("CITO_GIT_REVISION").into()),
+        (
+            meta::COMMAND.into(),
+            COMMAND.get().cloned().unwrap_or_default(),
+        ),
     ]
 }
 
@@ -191,4 +270,41 @@ pub(crate) fn write_table(
 ) -> Result<()> {
     cito_io::write_parquet_atomic(path, table, metadata)
         .with_context(|| format!("writing {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::recorded_command;
+
+    fn rec(args: &[&str]) -> String {
+        recorded_command(args.iter().map(|s| s.to_string()))
+    }
+
+    #[test]
+    fn the_command_line_leaves_out_threads_outputs_and_quiet() {
+        let got = rec(&[
+            "/usr/bin/cito",
+            "run",
+            "s.toml",
+            "--threads",
+            "2",
+            "--out",
+            "a.parquet",
+            "--seed",
+            "1",
+            "--quiet",
+            "--paths-out=p.parquet",
+            "--threads=1",
+            "--no-clobber",
+        ]);
+        assert_eq!(got, "cito run s.toml --seed 1");
+    }
+
+    #[test]
+    fn an_argument_with_a_space_or_quote_is_quoted() {
+        assert_eq!(
+            rec(&["cito", "expect", "--from", "-1, 0", "--terminal", "it's"]),
+            "cito expect --from '-1, 0' --terminal 'it'\\''s'"
+        );
+    }
 }

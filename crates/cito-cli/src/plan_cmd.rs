@@ -5,7 +5,7 @@
 use anyhow::{Result, bail};
 use cito_engine::SamplerInfo;
 use cito_validate::plan::{
-    Kappa, count_means, detect, half_width_independent, half_width_weighted, pilot_kappa,
+    Kappa, count_means, detect, half_width_independent, half_width_weighted, pilot_kappa_with,
 };
 use cito_validate::{CaseSpec, DEFAULT_ALPHA, DEFAULT_REPLICATES, Perturbation, reference};
 use std::path::PathBuf;
@@ -94,9 +94,15 @@ pub(crate) fn run(args: &PlanArgs) -> Result<ExitCode> {
         let mut spec = CaseSpec::new("pilot", args.sampler, args.pilot_paths, args.seed);
         spec.replicates = args.replicates;
         spec.every = args.every;
-        Some(cito_engine::with_threads(args.threads, || {
-            pilot_kappa(&scenario, &spec)
-        })??)
+        let total = args
+            .pilot_paths
+            .saturating_mul(steps as u64)
+            .saturating_mul(args.replicates as u64);
+        let bar = crate::progress::Bar::new(total, "cito plan (pilot)");
+        let kappa =
+            cito_engine::with_threads(args.threads, || pilot_kappa_with(&scenario, &spec, &bar))??;
+        bar.finish();
+        Some(kappa)
     } else {
         None
     };

@@ -4,15 +4,12 @@ use anyhow::{Context, Result, bail};
 use cito_engine::SamplerInfo;
 use cito_engine::{EngineError, PathRecord, Progress, RunConfig, RunOutput, StepSummary};
 use cito_io::Table;
+use cito_io::schema;
 use cito_model::{Model, ModelVisitor, Scenario};
 use cito_stats::MarginalHistogram;
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 /// Arguments of `cito run`.
 #[derive(Debug, clap::Args)]
@@ -46,62 +43,21 @@ pub(crate) struct RunArgs {
     /// Output statistics (Parquet, written atomically).
     #[arg(long)]
     out: PathBuf,
-    /// Also write the first --keep paths every --every steps (long format).
+    /// Also write the first --paths-keep paths every --paths-every steps (long format).
     #[arg(long)]
     paths_out: Option<PathBuf>,
     /// Paths to keep for --paths-out.
-    #[arg(long, default_value_t = 10)]
-    keep: u64,
+    #[arg(long, default_value_t = 10, requires = "paths_out")]
+    paths_keep: u64,
     /// Keep every E-th step for --paths-out (and the last).
-    #[arg(long, default_value_t = 1)]
-    every: usize,
-    /// No progress bar, no summary line.
-    #[arg(long)]
-    quiet: bool,
-}
-
-/// A progress bar on stderr that appears only when stderr is a terminal and the run
-/// has taken more than a second.
-struct Bar {
-    bar: ProgressBar,
-    start: Instant,
-    done: AtomicU64,
-    shown: Mutex<bool>,
-    enabled: bool,
-}
-
-impl Bar {
-    fn new(total: u64, quiet: bool) -> Self {
-        let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::hidden());
-        bar.set_style(
-            ProgressStyle::with_template("{bar:40} {percent:>3}%  {elapsed} elapsed, {eta} left")
-                .expect("valid template"),
-        );
-        Bar {
-            bar,
-            start: Instant::now(),
-            done: AtomicU64::new(0),
-            shown: Mutex::new(false),
-            enabled: !quiet && std::io::stderr().is_terminal(),
-        }
-    }
-}
-
-impl Progress for Bar {
-    fn advance(&self, path_steps: u64) {
-        if !self.enabled {
-            return;
-        }
-        let done = self.done.fetch_add(path_steps, Ordering::Relaxed) + path_steps;
-        if self.start.elapsed() > Duration::from_secs(1) {
-            let mut shown = self.shown.lock().expect("progress lock");
-            if !*shown {
-                self.bar.set_draw_target(ProgressDrawTarget::stderr());
-                *shown = true;
-            }
-        }
-        self.bar.set_position(done);
-    }
+    #[arg(long, default_value_t = 1, requires = "paths_out", value_parser = crate::positive_count)]
+    paths_every: u64,
+    /// The old names of --paths-keep and --paths-every: refused with a hint (here
+    /// `--every` would mean something else than in `cito validate` and `cito plan`).
+    #[arg(long, hide = true, allow_hyphen_values = true)]
+    keep: Option<String>,
+    #[arg(long, hide = true, allow_hyphen_values = true)]
+    every: Option<String>,
 }
 
 struct Ensemble<'a> {
@@ -153,6 +109,13 @@ pub(crate) fn run_ensemble_with(
 }
 
 pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
+    if args.keep.is_some() || args.every.is_some() {
+        bail!(
+            "--keep and --every of `cito run` are now --paths-keep and --paths-every (they \
+             apply to --paths-out only; --every is the checked-step stride of `cito validate` \
+             and `cito plan`)"
+        );
+    }
     crate::check_output_path(&args.out, "--out")?;
     if let Some(p) = &args.paths_out {
         crate::check_output_path(p, "--paths-out")?;
@@ -171,14 +134,14 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
         strict: args.strict,
         closed_loop_drawn: args.options.closed_loop_drawn,
         keep_paths: if args.paths_out.is_some() {
-            args.keep
+            args.paths_keep
         } else {
             0
         },
-        every: args.every,
+        every: usize::try_from(args.paths_every).unwrap_or(usize::MAX),
     };
     let steps = scenario.spec.steps as u64;
-    let bar = Bar::new(args.paths.saturating_mul(steps), args.quiet);
+    let bar = crate::progress::Bar::new(args.paths.saturating_mul(steps), "cito run");
     let start = Instant::now();
     let bins = args.quantiles.then_some(args.quantile_bins);
     let out =
@@ -190,7 +153,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
             )
         })?;
     let wall = start.elapsed().as_secs_f64();
-    bar.bar.finish_and_clear();
+    bar.finish();
     let mut meta = ensemble_metadata(&scenario, &cfg);
     let quantiles = args.quantiles.then(|| quantile_rows(&out.collected));
     if let Some(bins) = bins {
@@ -205,14 +168,14 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
         (Some(path), Some(rec)) => {
             let mut paths_meta = meta.clone();
             paths_meta[1].1 = "paths".into();
-            paths_meta.push(("cito.keep".into(), args.keep.to_string()));
-            paths_meta.push(("cito.every".into(), args.every.to_string()));
+            paths_meta.push((schema::paths::KEEP.into(), args.paths_keep.to_string()));
+            paths_meta.push((schema::paths::EVERY.into(), args.paths_every.to_string()));
             let paths = paths_table(&scenario, rec);
             crate::write_tables(&[(&args.out, &table, &meta), (path, &paths, &paths_meta)])?;
         }
         _ => crate::write_tables(&[(&args.out, &table, &meta)])?,
     }
-    if !args.quiet {
+    if !crate::progress::quiet() {
         let path_steps = args.paths as f64 * steps as f64;
         eprintln!(
             "cito run: {} × {} steps, {} sampler, {:.3} s wall, {:.3e} path-steps/s",
@@ -229,14 +192,14 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
 /// The metadata of an ensemble: everything that determines the bytes, nothing else
 /// (no clock, no thread count).
 pub(crate) fn ensemble_metadata(scenario: &Scenario, cfg: &RunConfig) -> Vec<(String, String)> {
-    let mut meta = crate::base_metadata("ensemble", scenario);
+    use cito_io::schema::{TableKind, meta};
+    let mut meta = crate::base_metadata(TableKind::Ensemble.name(), scenario);
     meta.extend([
-        ("cito.sampler".into(), cfg.sampler.name.into()),
-        ("cito.seed".into(), cfg.seed.to_string()),
-        ("cito.paths".into(), cfg.paths.to_string()),
-        ("cito.block".into(), cfg.block.to_string()),
-        ("cito.steps".into(), scenario.spec.steps.to_string()),
-        ("cito.strict".into(), cfg.strict.to_string()),
+        (meta::SAMPLER.into(), cfg.sampler.name.into()),
+        (meta::SEED.into(), cfg.seed.to_string()),
+        (meta::PATHS.into(), cfg.paths.to_string()),
+        (meta::BLOCK.into(), cfg.block.to_string()),
+        (meta::STRICT.into(), cfg.strict.to_string()),
     ]);
     meta.extend(cito_engine::registry::options_metadata(cfg));
     meta

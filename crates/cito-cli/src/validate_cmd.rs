@@ -5,16 +5,19 @@
 use anyhow::{Context, Result, bail};
 use cito_engine::SamplerInfo;
 use cito_io::Table;
+use cito_io::schema::meta::number;
 use cito_model::Scenario;
 use cito_validate::{
     Calibration, CaseResult, CaseSpec, DEFAULT_ALPHA, DEFAULT_REPLICATES, Perturbation,
-    StatSummary, Statistic, Suite, ValidationRun, Verdict, finish, run_case, summarize,
+    StatSummary, Statistic, Suite, ValidationRun, Verdict, finish, run_case_with, summarize,
 };
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
+
+use crate::progress::Bar;
 
 /// Arguments of `cito validate`.
 #[derive(Debug, clap::Args)]
@@ -50,8 +53,9 @@ pub(crate) struct ValidateArgs {
     /// Test (pass/fail) also the cases whose reference is only approximate.
     #[arg(long)]
     expect_exact: bool,
-    /// Write the per-step statistics (Parquet).
-    #[arg(long)]
+    /// Write the report: the per-step statistics, or with --calibrate the per-seed
+    /// verdicts (Parquet). `--report` is the older name of the same flag.
+    #[arg(long = "out", visible_alias = "report")]
     report: Option<PathBuf>,
     /// Run the validation over --seeds seeds and report the rejection rate with its
     /// 99 % Clopper–Pearson interval (exit 1 if it does not contain α).
@@ -64,9 +68,6 @@ pub(crate) struct ValidateArgs {
     engine: crate::engine_flags::EngineFlags,
     #[command(flatten)]
     options: crate::engine_flags::SamplerFlags,
-    /// No timing line on stderr.
-    #[arg(long)]
-    quiet: bool,
 }
 
 /// A case ready to run.
@@ -173,12 +174,26 @@ fn prepare(args: &ValidateArgs) -> Result<Plan> {
     })
 }
 
-fn run_all(plan: &Plan, seed_offset: u64) -> Result<ValidationRun> {
+/// The path-steps of one run of every case (the length of the progress bar).
+fn path_steps(plan: &Plan) -> u64 {
+    plan.cases
+        .iter()
+        .map(|c| {
+            let steps = c.scenario.spec.steps as u64;
+            c.spec
+                .paths
+                .saturating_mul(steps)
+                .saturating_mul(c.spec.ensembles() as u64)
+        })
+        .fold(0u64, u64::saturating_add)
+}
+
+fn run_all(plan: &Plan, seed_offset: u64, bar: &Bar) -> Result<ValidationRun> {
     let mut results = Vec::with_capacity(plan.cases.len());
     for c in &plan.cases {
         let mut spec = c.spec.clone();
         spec.seed = spec.seed.wrapping_add(seed_offset);
-        let r = run_case(&c.scenario, &spec)
+        let r = run_case_with(&c.scenario, &spec, bar)
             .with_context(|| format!("{}: case `{}`", c.scenario.path.display(), spec.name))?;
         results.push(r);
     }
@@ -187,28 +202,31 @@ fn run_all(plan: &Plan, seed_offset: u64) -> Result<ValidationRun> {
 
 pub(crate) fn run(args: &ValidateArgs) -> Result<ExitCode> {
     if let Some(p) = &args.report {
-        crate::check_output_path(p, "--report")?;
+        crate::check_output_path(p, "--out/--report")?;
     }
     if args.calibrate && args.seeds == 0 {
         bail!("--seeds must be at least 1");
     }
     let plan = prepare(args)?;
     let start = Instant::now();
+    let runs = if args.calibrate { args.seeds } else { 1 };
+    let bar = Bar::new(path_steps(&plan).saturating_mul(runs), "cito validate");
     let code = cito_engine::with_threads(args.engine.threads, || {
         if args.calibrate {
-            calibrate(args, &plan)
+            calibrate(args, &plan, &bar)
         } else {
-            validate_once(args, &plan)
+            validate_once(args, &plan, &bar)
         }
     })??;
-    if !args.quiet {
+    if !crate::progress::quiet() {
         eprintln!("cito validate: {:.1} s wall", start.elapsed().as_secs_f64());
     }
     Ok(code)
 }
 
-fn validate_once(args: &ValidateArgs, plan: &Plan) -> Result<ExitCode> {
-    let run = run_all(plan, 0)?;
+fn validate_once(args: &ValidateArgs, plan: &Plan, bar: &Bar) -> Result<ExitCode> {
+    let run = run_all(plan, 0, bar)?;
+    bar.finish();
     print!("{}", render(&run));
     if let Some(path) = &args.report {
         let meta = run_metadata(plan, &run);
@@ -221,7 +239,7 @@ fn validate_once(args: &ValidateArgs, plan: &Plan) -> Result<ExitCode> {
     })
 }
 
-fn calibrate(args: &ValidateArgs, plan: &Plan) -> Result<ExitCode> {
+fn calibrate(args: &ValidateArgs, plan: &Plan, bar: &Bar) -> Result<ExitCode> {
     let seeds = args.seeds;
     let perturbed = plan.cases.iter().any(|c| !c.spec.perturb.is_none());
     if plan.cases.iter().all(|c| {
@@ -236,7 +254,7 @@ fn calibrate(args: &ValidateArgs, plan: &Plan) -> Result<ExitCode> {
     let mut raw: BTreeMap<Statistic, (u64, u64)> = BTreeMap::new();
     let mut per_case = vec![0u64; plan.cases.len()];
     for i in 0..seeds {
-        let run = run_all(plan, i)?;
+        let run = run_all(plan, i, bar)?;
         if run.rejected() {
             rejections += 1;
         }
@@ -259,6 +277,7 @@ fn calibrate(args: &ValidateArgs, plan: &Plan) -> Result<ExitCode> {
             }
         }
     }
+    bar.finish();
     let cal = Calibration::new(rejections, seeds, 0.99);
     let mut out = String::new();
     let first = plan.cases[0].spec.seed;
@@ -336,9 +355,9 @@ fn calibrate(args: &ValidateArgs, plan: &Plan) -> Result<ExitCode> {
         meta.extend([
             ("cito.seeds".into(), seeds.to_string()),
             ("cito.rejections".into(), rejections.to_string()),
-            ("cito.rate".into(), cal.rate().to_string()),
-            ("cito.ci99_lower".into(), cal.lower.to_string()),
-            ("cito.ci99_upper".into(), cal.upper.to_string()),
+            ("cito.rate".into(), number(cal.rate())),
+            ("cito.ci99_lower".into(), number(cal.lower)),
+            ("cito.ci99_upper".into(), number(cal.upper)),
         ]);
         crate::write_table(path, &t, &meta)?;
     }
@@ -553,6 +572,7 @@ fn report_table(run: &ValidationRun) -> Table {
     cito_io::schema::build(&validation::columns(), |col| match *col {
         Col::Case => D::u64s(rows.iter().map(|(i, _)| *i as u64)),
         Col::Statistic => D::u64s(rows.iter().map(|(_, r)| r.statistic.code())),
+        Col::StatisticName => D::strs(rows.iter().map(|(_, r)| r.statistic.name())),
         Col::Step => D::u64s(rows.iter().map(|(_, r)| r.step as u64)),
         Col::T => D::f64s(rows.iter().map(|(_, r)| r.t)),
         Col::Value => opt(&|r| Some(r.value).filter(|v| v.is_finite())),
@@ -580,16 +600,19 @@ fn statistic_codes() -> String {
 }
 
 fn common_metadata(plan: &Plan, kind: &str) -> Vec<(String, String)> {
+    use cito_io::schema::validation;
     let mut meta = match &plan.suite {
         None => crate::base_metadata(kind, &plan.cases[0].scenario),
-        Some(s) => vec![
-            ("cito.version".into(), env!("CARGO_PKG_VERSION").into()),
-            ("cito.kind".into(), kind.into()),
-            ("cito.suite_name".into(), s.name.clone()),
-            ("cito.suite".into(), s.text.clone()),
-        ],
+        Some(s) => {
+            let mut m = crate::metadata_head(kind);
+            m.extend([
+                (validation::SUITE_NAME.into(), s.name.clone()),
+                (validation::SUITE.into(), s.text.clone()),
+            ]);
+            m
+        }
     };
-    meta.push(("cito.alpha".into(), plan.alpha.to_string()));
+    meta.push((validation::ALPHA.into(), number(plan.alpha)));
     for (i, c) in plan.cases.iter().enumerate() {
         let spec = &c.spec;
         let key = |k: &str| format!("cito.case.{i}.{k}");
@@ -616,14 +639,15 @@ fn common_metadata(plan: &Plan, kind: &str) -> Vec<(String, String)> {
 }
 
 fn run_metadata(plan: &Plan, run: &ValidationRun) -> Vec<(String, String)> {
+    use cito_io::schema::validation;
     let mut meta = common_metadata(plan, "validation");
-    meta.push(("cito.statistics".into(), statistic_codes()));
-    meta.push(("cito.n_tests".into(), run.n_tests.to_string()));
+    meta.push((validation::STATISTICS.into(), statistic_codes()));
+    meta.push((validation::N_TESTS.into(), run.n_tests.to_string()));
     if let Some(p) = run.p_run {
-        meta.push(("cito.p_run".into(), p.to_string()));
+        meta.push((validation::P_RUN.into(), number(p)));
     }
     meta.push((
-        "cito.verdict".into(),
+        validation::VERDICT.into(),
         match run.p_run {
             None => "report",
             Some(_) if run.rejected() => "fail",

@@ -11,7 +11,7 @@
 //! from the normalised weights of the final step (before its resampling), with the
 //! run's `log Ẑ`.
 
-use crate::{EngineError, RunConfig, Silent};
+use crate::{EngineError, Progress, RunConfig, Silent};
 use cito_model::Model;
 use cito_model::terminal::Terminal;
 use cito_samplers::Sampler;
@@ -54,6 +54,18 @@ pub fn expect<M: Model>(
     log_normaliser: f64,
     cfg: &ExpectConfig,
 ) -> Result<Vec<Estimate>, EngineError> {
+    expect_with(model, terminal, starts, log_normaliser, cfg, &Silent)
+}
+
+/// [`expect`], reporting each finished block's path-steps to `progress`.
+pub fn expect_with<M: Model>(
+    model: &M,
+    terminal: &Terminal,
+    starts: &[Option<Vec<f64>>],
+    log_normaliser: f64,
+    cfg: &ExpectConfig,
+    progress: &dyn Progress,
+) -> Result<Vec<Estimate>, EngineError> {
     if cfg.paths == 0 {
         return Err(EngineError::Config("--paths must be at least 1".into()));
     }
@@ -91,7 +103,9 @@ pub fn expect<M: Model>(
                 None => (Start::Drawn, DRAWN_START),
             };
             let n = (cfg.paths - first).min(b) as usize;
-            expect_block(model, terminal, start, cfg.seed, index, first, n)
+            let part = expect_block(model, terminal, start, cfg.seed, index, first, n);
+            progress.advance(n as u64 * model.spec().steps as u64);
+            part
         })
         .collect();
     Ok(parts
@@ -115,10 +129,20 @@ pub fn weighted_terminal_mean<M: Model>(
     cfg: &RunConfig,
     terminal: &Terminal,
 ) -> Result<(f64, f64), EngineError> {
+    weighted_terminal_mean_with(model, cfg, terminal, &Silent)
+}
+
+/// [`weighted_terminal_mean`], reporting path-steps to `progress`.
+pub fn weighted_terminal_mean_with<M: Model>(
+    model: &M,
+    cfg: &RunConfig,
+    terminal: &Terminal,
+    progress: &dyn Progress,
+) -> Result<(f64, f64), EngineError> {
     cfg.check()?;
     let spec = model.spec();
     let (m, last) = (spec.dim(), spec.steps);
-    let (out, blocks) = crate::particles::run(model, &Weighted, cfg, &(), &Silent)?;
+    let (out, blocks) = crate::particles::run(model, &Weighted, cfg, &(), progress)?;
     let reports: Vec<_> = blocks
         .iter()
         .map(|b| Sampler::<M>::report(&Weighted, b, last))

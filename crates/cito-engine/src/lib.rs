@@ -39,7 +39,10 @@ mod summary;
 pub use cito_samplers::backward::Estimate;
 pub use cito_samplers::{BlockRange, BlockReport, Reference, Sampler, SamplerInfo};
 pub use collect::{Collector, Moments, QUANTILE_LEVELS, QuantileRanges, Quantiles, StepStats};
-pub use expect::{DRAWN_START, ExpectConfig, expect, weighted_terminal_mean};
+pub use expect::{
+    DRAWN_START, ExpectConfig, expect, expect_with, weighted_terminal_mean,
+    weighted_terminal_mean_with,
+};
 pub use paths::PathRecord;
 pub use summary::StepSummary;
 

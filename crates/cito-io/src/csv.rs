@@ -1,4 +1,4 @@
-//! A small hand-written CSV reader for numeric columns.
+//! A small hand-written CSV reader for numeric columns, and the CSV writer.
 //!
 //! Format: the first line that is neither blank nor a comment is the header;
 //! fields are separated by commas; whitespace around a field is ignored; a
@@ -187,7 +187,9 @@ pub(crate) fn read_csv_numeric(path: &Path, names: &[&str]) -> Result<Vec<Vec<f6
 }
 
 /// Writes `table` as CSV (a header row, then one line per row; `F64` values in
-/// Rust's shortest round-trip form, `None` as an empty field), atomically like
+/// Rust's shortest round-trip form, `None` as an empty field; a `Str` value as
+/// is, or double-quoted with `"` doubled (RFC 4180) when it contains a comma,
+/// quote or line break), atomically like
 /// [`crate::write_parquet_atomic`] and with the same validation (no NaN or
 /// infinity, equal lengths, unique names). Column names must not contain a
 /// comma, quote or newline.
@@ -233,6 +235,7 @@ pub fn write_csv_atomic(path: &Path, table: &crate::Table) -> Result<(), IoError
                         Some(false) => line.push_str("false"),
                         None => {}
                     },
+                    ColumnData::Str(v) => push_str_field(&mut line, &v[row]),
                 }
             }
             writeln!(w, "{line}").map_err(io)?;
@@ -242,6 +245,18 @@ pub fn write_csv_atomic(path: &Path, table: &crate::Table) -> Result<(), IoError
             source: e.into_error(),
         })
     })
+}
+
+/// Appends `value` as one CSV field: as is, or quoted per RFC 4180 when it holds
+/// a comma, a quote or a line break.
+fn push_str_field(line: &mut String, value: &str) {
+    if value.contains([',', '"', '\n', '\r']) {
+        line.push('"');
+        line.push_str(&value.replace('"', "\"\""));
+        line.push('"');
+    } else {
+        line.push_str(value);
+    }
 }
 
 #[cfg(test)]
@@ -274,6 +289,24 @@ mod tests {
             split_fields(r#""abc"x,1"#),
             Err("unexpected character after a closing quote")
         );
+    }
+
+    #[test]
+    fn quotes_string_fields_that_need_it() {
+        let field = |v: &str| {
+            let mut s = String::new();
+            push_str_field(&mut s, v);
+            s
+        };
+        assert_eq!(field("mean_chi2"), "mean_chi2");
+        assert_eq!(field(""), "");
+        assert_eq!(field("a,b"), r#""a,b""#);
+        assert_eq!(field(r#"say "hi""#), r#""say ""hi""""#);
+        assert_eq!(field("two\nlines"), "\"two\nlines\"");
+        // What the writer quotes, the reader splits back.
+        for v in ["a,b", r#"x"y,z"#, "plain"] {
+            assert_eq!(split(&field(v)), [v]);
+        }
     }
 
     #[test]

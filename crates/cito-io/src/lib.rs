@@ -3,7 +3,7 @@
 //! This is the only crate of the cito workspace that touches Arrow and
 //! Parquet. Everything else sees a plain [`Table`] of named columns
 //! ([`ColumnData::U64`], [`ColumnData::F64`] with `None` for missing values,
-//! [`ColumnData::Bool`]) and three functions:
+//! [`ColumnData::Bool`], [`ColumnData::Str`]) and these functions:
 //!
 //! * [`write_parquet_atomic`] writes a table plus key/value metadata;
 //! * [`read_parquet`] reads such a file back;
@@ -36,8 +36,8 @@
 //! columns because distinct floats rarely repeat. All columns are then
 //! compressed with ZSTD at level 1, which on such data compresses about as
 //! well as the higher levels at a fraction of the CPU time (and decompresses
-//! fast everywhere). Integer and boolean columns keep the Parquet defaults
-//! (dictionary, falling back to plain; plain / RLE for booleans). An `F64`
+//! fast everywhere). Integer, boolean and string columns keep the Parquet
+//! defaults (dictionary, falling back to plain; plain / RLE for booleans). An `F64`
 //! column is written as a non-nullable `DOUBLE` when it has no `None`, and as
 //! a nullable one otherwise. Row groups hold at most
 //! [`MAX_ROW_GROUP_ROWS`] (2^20) rows.
@@ -57,7 +57,8 @@
 //!   version, and Arrow's own serialized schema (the `ARROW:schema` footer
 //!   entry) is not written, so the footer key/value metadata is exactly the
 //!   caller's list, in the caller's order. Parquet's logical types keep the
-//!   column types unambiguous without it (`UINT_64`, `DOUBLE`, `BOOLEAN`).
+//!   column types unambiguous without it (`UINT_64`, `DOUBLE`, `BOOLEAN`,
+//!   `STRING`).
 #![warn(missing_docs)]
 
 mod atomic;

@@ -5,7 +5,9 @@ use std::fs::File;
 use std::path::Path;
 use std::sync::Arc;
 
-use arrow::array::{Array, ArrayRef, AsArray, BooleanArray, Float64Array, UInt64Array};
+use arrow::array::{
+    Array, ArrayRef, AsArray, BooleanArray, Float64Array, StringArray, UInt64Array,
+};
 use arrow::datatypes::{
     DataType, Field, Float32Type, Float64Type, Int8Type, Int16Type, Int32Type, Int64Type, Schema,
     UInt8Type, UInt16Type, UInt32Type, UInt64Type,
@@ -152,6 +154,10 @@ fn to_record_batch(table: &Table) -> Result<RecordBatch, arrow::error::ArrowErro
                 fields.push(Field::new(name, DataType::Boolean, has_null));
                 arrays.push(Arc::new(BooleanArray::from(v.clone())));
             }
+            ColumnData::Str(v) => {
+                fields.push(Field::new(name, DataType::Utf8, false));
+                arrays.push(Arc::new(StringArray::from_iter_values(v)));
+            }
         }
     }
     let schema = Arc::new(Schema::new(fields));
@@ -210,8 +216,8 @@ pub(crate) fn footer_metadata(
 /// (in file order; an Arrow `ARROW:schema` entry, if any, is left out).
 ///
 /// Supported column types are those [`write_parquet_atomic`] writes: unsigned
-/// 64-bit integers, (nullable) 64-bit floats and booleans. Nulls are only
-/// allowed in float columns. Any other type is an
+/// 64-bit integers, (nullable) 64-bit floats, (nullable) booleans and UTF-8
+/// strings. Nulls are only allowed in float and boolean columns. Any other type is an
 /// [`IoError::UnsupportedType`] naming the column. A file that is not
 /// Parquet, truncated or corrupt gives an error naming it, never a panic.
 pub fn read_parquet(path: &Path) -> Result<(Table, Vec<(String, String)>), IoError> {
@@ -251,6 +257,7 @@ fn read_parquet_inner(path: &Path) -> Result<(Table, Vec<(String, String)>), IoE
             DataType::UInt64 => ColumnData::U64(Vec::new()),
             DataType::Float64 => ColumnData::F64(Vec::new()),
             DataType::Boolean => ColumnData::Bool(Vec::new()),
+            DataType::Utf8 => ColumnData::Str(Vec::new()),
             other => {
                 return Err(IoError::UnsupportedType {
                     path: path.to_path_buf(),
@@ -288,6 +295,13 @@ fn read_parquet_inner(path: &Path) -> Result<(Table, Vec<(String, String)>), IoE
                 }
                 ColumnData::Bool(out) => {
                     out.extend(array.as_boolean().iter());
+                }
+                ColumnData::Str(out) => {
+                    let a = array.as_string::<i32>();
+                    if let Some(i) = first_null(a) {
+                        return Err(null_err(i));
+                    }
+                    out.extend(a.iter().map(|x| x.unwrap_or_default().to_string()));
                 }
             }
         }

@@ -6,7 +6,8 @@
 //! [`ReadTable`] holds every column as read and converts on request:
 //! [`u64_column`](ReadTable::u64_column) accepts any integer type (refusing a
 //! negative value or a null), [`f64_column`](ReadTable::f64_column) and
-//! [`opt_f64_column`](ReadTable::opt_f64_column) any float or integer type. Every
+//! [`opt_f64_column`](ReadTable::opt_f64_column) any float or integer type,
+//! [`str_column`](ReadTable::str_column) any string type (refusing a null). Every
 //! error names the file and the column (and the row where one is at fault).
 
 use std::path::{Path, PathBuf};
@@ -28,6 +29,8 @@ const INTEGER: &str = "an integer type (UInt8…UInt64 or Int8…Int64)";
 const NUMBER: &str = "a float type (Float16, Float32, Float64) or an integer type";
 /// What [`ReadTable::opt_bool_column`] accepts.
 const BOOLEAN: &str = "Boolean";
+/// What [`ReadTable::str_column`] accepts.
+const STRING: &str = "a string type (Utf8, LargeUtf8 or Utf8View)";
 
 /// A column's values, widened losslessly from their stored type.
 #[derive(Debug, Clone)]
@@ -36,7 +39,8 @@ enum Values {
     Unsigned(Vec<Option<u64>>),
     Float(Vec<Option<f64>>),
     Bool(Vec<Option<bool>>),
-    /// A type no accessor accepts (strings, dates, nested …): kept by name only.
+    Str(Vec<Option<String>>),
+    /// A type no accessor accepts (dates, binary, nested …): kept by name only.
     Other,
 }
 
@@ -80,6 +84,10 @@ impl ReadTable {
                     ),
                     ColumnData::F64(v) => ("Float64", Values::Float(v.clone())),
                     ColumnData::Bool(v) => ("Boolean", Values::Bool(v.clone())),
+                    ColumnData::Str(v) => (
+                        "Utf8",
+                        Values::Str(v.iter().map(|x| Some(x.clone())).collect()),
+                    ),
                 };
                 ReadColumn {
                     name: c.name.clone(),
@@ -247,6 +255,20 @@ impl ReadTable {
             _ => Err(self.wrong_type(col, BOOLEAN)),
         }
     }
+
+    /// Column `name` as strings: Utf8, LargeUtf8 or Utf8View. A null, or another
+    /// type, is an error naming the file and the column.
+    pub fn str_column(&self, name: &str) -> Result<Vec<String>, IoError> {
+        let col = self.get(name)?;
+        match &col.values {
+            Values::Str(v) => v
+                .iter()
+                .enumerate()
+                .map(|(row, x)| x.clone().ok_or_else(|| self.null(col, row)))
+                .collect(),
+            _ => Err(self.wrong_type(col, STRING)),
+        }
+    }
 }
 
 fn open_inner(path: &Path) -> Result<ReadTable, IoError> {
@@ -268,6 +290,9 @@ fn open_inner(path: &Path) -> Result<ReadTable, IoError> {
                     Values::Float(Vec::new())
                 }
                 DataType::Boolean => Values::Bool(Vec::new()),
+                DataType::Utf8 | DataType::LargeUtf8 | DataType::Utf8View => {
+                    Values::Str(Vec::new())
+                }
                 _ => Values::Other,
             };
             ReadColumn {
@@ -326,6 +351,21 @@ fn append(array: &dyn Array, out: &mut Values) -> Result<(), arrow::error::Arrow
             v.extend(array.as_primitive::<Float64Type>().iter())
         }
         (Values::Bool(v), DataType::Boolean) => v.extend(array.as_boolean().iter()),
+        (Values::Str(v), DataType::Utf8) => v.extend(
+            array
+                .as_string::<i32>()
+                .iter()
+                .map(|x| x.map(str::to_string)),
+        ),
+        (Values::Str(v), DataType::LargeUtf8) => v.extend(
+            array
+                .as_string::<i64>()
+                .iter()
+                .map(|x| x.map(str::to_string)),
+        ),
+        (Values::Str(v), DataType::Utf8View) => {
+            v.extend(array.as_string_view().iter().map(|x| x.map(str::to_string)))
+        }
         _ => {}
     }
     Ok(())

@@ -33,6 +33,8 @@ pub enum ColumnType {
     F64,
     /// Flags (Arrow `Boolean`, Parquet `BOOLEAN`).
     Bool,
+    /// UTF-8 strings (Arrow `Utf8`, Parquet `BYTE_ARRAY` with `STRING`).
+    Str,
 }
 
 impl ColumnType {
@@ -42,15 +44,17 @@ impl ColumnType {
             ColumnType::U64 => DataType::UInt64,
             ColumnType::F64 => DataType::Float64,
             ColumnType::Bool => DataType::Boolean,
+            ColumnType::Str => DataType::Utf8,
         }
     }
 
-    /// The Arrow type's name: `UInt64`, `Float64` or `Boolean`.
+    /// The Arrow type's name: `UInt64`, `Float64`, `Boolean` or `Utf8`.
     pub fn name(self) -> &'static str {
         match self {
             ColumnType::U64 => "UInt64",
             ColumnType::F64 => "Float64",
             ColumnType::Bool => "Boolean",
+            ColumnType::Str => "Utf8",
         }
     }
 
@@ -60,6 +64,7 @@ impl ColumnType {
             ColumnData::U64(_) => ColumnType::U64,
             ColumnData::F64(_) => ColumnType::F64,
             ColumnData::Bool(_) => ColumnType::Bool,
+            ColumnData::Str(_) => ColumnType::Str,
         }
     }
 }
@@ -95,6 +100,12 @@ impl<R> ColumnSpec<R> {
     }
     fn opt_f64(name: impl Into<String>, role: R) -> Self {
         Self::new(name, ColumnType::F64, true, role)
+    }
+    fn bool(name: impl Into<String>, role: R) -> Self {
+        Self::new(name, ColumnType::Bool, false, role)
+    }
+    fn str(name: impl Into<String>, role: R) -> Self {
+        Self::new(name, ColumnType::Str, false, role)
     }
 }
 
@@ -201,7 +212,7 @@ pub fn build<R>(
         }
         if !spec.nullable {
             let null = match &data {
-                ColumnData::U64(_) => None,
+                ColumnData::U64(_) | ColumnData::Str(_) => None,
                 ColumnData::F64(v) => v.iter().position(Option::is_none),
                 ColumnData::Bool(v) => v.iter().position(Option::is_none),
             };
@@ -295,6 +306,29 @@ pub mod meta {
     pub const CLOSED_LOOP_START: &str = "cito.closed_loop_start";
     /// `cito run --quantiles`: bins per coordinate of the quantile histograms.
     pub const QUANTILE_BINS: &str = "cito.quantile_bins";
+    /// The command line that wrote the file, without the flags that cannot change its
+    /// content (`--threads`, `--quiet`, `--no-clobber`) and without the output paths
+    /// (`--out`, `--out-dir`, `--paths-out`, `--report`).
+    pub const COMMAND: &str = "cito.command";
+    /// The git commit the binary was built from (`unknown` outside a git checkout).
+    pub const GIT_REVISION: &str = "cito.git_revision";
+    /// An observation scenario's observation file, as the scenario names it.
+    pub const OBSERVATIONS_FILE: &str = "cito.observations_file";
+    /// The SHA-256 of that file's bytes (hex).
+    pub const OBSERVATIONS_SHA256: &str = "cito.observations_sha256";
+
+    /// A readable, exact decimal of `x` for a metadata value: plain (`0.05`,
+    /// `123456`) for 0 and for 1e-4 ≤ |x| < 1e15, else Rust's shortest round-trip
+    /// scientific form (`1.2345e-300`, `1e20`); NaN and infinities as `NaN`, `inf`,
+    /// `-inf`. Parsing the text as an `f64` gives `x` back exactly.
+    pub fn number(x: f64) -> String {
+        let a = x.abs();
+        if !x.is_finite() || x == 0.0 || (1e-4..1e15).contains(&a) {
+            format!("{x}")
+        } else {
+            format!("{x:e}")
+        }
+    }
 
     /// The key `cito.case.<i>.<key>` of case `i` of a validation or calibration
     /// report (`key` one of [`super::validation::CASE_KEYS`]).
@@ -344,8 +378,13 @@ pub mod moments {
     pub const METADATA: &[&str] = &[
         super::meta::VERSION,
         super::meta::KIND,
+        super::meta::GIT_REVISION,
+        super::meta::COMMAND,
         super::meta::SCENARIO_NAME,
         super::meta::SCENARIO,
+        super::meta::STEPS,
+        super::meta::OBSERVATIONS_FILE,
+        super::meta::OBSERVATIONS_SHA256,
         COUNTER_TERM,
         super::meta::CLOSED_LOOP_START,
     ];
@@ -477,13 +516,17 @@ pub mod ensemble {
     pub const METADATA: &[&str] = &[
         super::meta::VERSION,
         super::meta::KIND,
+        super::meta::GIT_REVISION,
+        super::meta::COMMAND,
         super::meta::SCENARIO_NAME,
         super::meta::SCENARIO,
+        super::meta::STEPS,
+        super::meta::OBSERVATIONS_FILE,
+        super::meta::OBSERVATIONS_SHA256,
         super::meta::SAMPLER,
         super::meta::SEED,
         super::meta::PATHS,
         super::meta::BLOCK,
-        super::meta::STEPS,
         super::meta::STRICT,
         super::meta::RESAMPLER,
         super::meta::RESAMPLE_THRESHOLD,
@@ -616,13 +659,17 @@ pub mod paths {
     pub const METADATA: &[&str] = &[
         super::meta::VERSION,
         super::meta::KIND,
+        super::meta::GIT_REVISION,
+        super::meta::COMMAND,
         super::meta::SCENARIO_NAME,
         super::meta::SCENARIO,
+        super::meta::STEPS,
+        super::meta::OBSERVATIONS_FILE,
+        super::meta::OBSERVATIONS_SHA256,
         super::meta::SAMPLER,
         super::meta::SEED,
         super::meta::PATHS,
         super::meta::BLOCK,
-        super::meta::STEPS,
         super::meta::STRICT,
         super::meta::RESAMPLER,
         super::meta::RESAMPLE_THRESHOLD,
@@ -674,7 +721,7 @@ pub mod paths {
 /// `cito expect --out`: one row per start point.
 ///
 /// `point, x_<a>…, estimate, std_error, log_estimate, closed_form, ess, n_killed,
-/// n_failed`
+/// n_failed, degenerate`
 pub mod expectation {
     use super::{ColumnSpec, vector};
 
@@ -696,23 +743,34 @@ pub mod expectation {
     pub const N_KILLED: &str = "n_killed";
     /// Paths failed (UInt64).
     pub const N_FAILED: &str = "n_failed";
+    /// Whether the estimate's discount ESS is below `cito.ess_warning` (a degenerate,
+    /// unreliable estimate).
+    pub const DEGENERATE: &str = "degenerate";
     /// The terminal function.
     pub const TERMINAL: &str = "cito.terminal";
     /// Whether the closed form was computed.
     pub const EXACT: &str = "cito.exact";
+    /// The discount ESS below which an estimate is flagged `degenerate` (and warned
+    /// about).
+    pub const ESS_WARNING: &str = "cito.ess_warning";
 
     /// The metadata keys, in order.
     pub const METADATA: &[&str] = &[
         super::meta::VERSION,
         super::meta::KIND,
+        super::meta::GIT_REVISION,
+        super::meta::COMMAND,
         super::meta::SCENARIO_NAME,
         super::meta::SCENARIO,
+        super::meta::STEPS,
+        super::meta::OBSERVATIONS_FILE,
+        super::meta::OBSERVATIONS_SHA256,
         TERMINAL,
         super::meta::SEED,
         super::meta::PATHS,
         super::meta::BLOCK,
-        super::meta::STEPS,
         EXACT,
+        ESS_WARNING,
     ];
 
     /// `x_<a>`.
@@ -741,6 +799,8 @@ pub mod expectation {
         NKilled,
         /// `n_failed`.
         NFailed,
+        /// `degenerate`.
+        Degenerate,
     }
 
     /// The columns, in order.
@@ -755,6 +815,7 @@ pub mod expectation {
             ColumnSpec::f64(ESS, Col::Ess),
             ColumnSpec::u64(N_KILLED, Col::NKilled),
             ColumnSpec::u64(N_FAILED, Col::NFailed),
+            ColumnSpec::bool(DEGENERATE, Col::Degenerate),
         ]);
         c
     }
@@ -762,10 +823,11 @@ pub mod expectation {
 
 /// `cito validate --report`: one row per case, statistic and checked step (the
 /// long form). `cito plot validation` also reads a wide form: `step`, `t` and per
-/// statistic `S` the columns [`stat`], [`p`], [`p_adj`].
+/// statistic `S` the columns [`stat`](validation::stat), [`p`](validation::p),
+/// [`p_adj`](validation::p_adj).
 ///
-/// `case, statistic, step, t, value, df1, df2, p_raw, p_adjusted, reject, se,
-/// n_paths, ess`
+/// `case, statistic, statistic_name, step, t, value, df1, df2, p_raw, p_adjusted,
+/// reject, se, n_paths, ess`
 pub mod validation {
     use super::{ColumnSpec, ColumnType};
 
@@ -773,6 +835,9 @@ pub mod validation {
     pub const CASE: &str = "case";
     /// The statistic's code (UInt64; named by `cito.statistics`).
     pub const STATISTIC: &str = "statistic";
+    /// The statistic's name (Utf8), e.g. `mean_chi2`; the same as `cito.statistics`
+    /// maps `statistic` to.
+    pub const STATISTIC_NAME: &str = "statistic_name";
     /// The step (UInt64).
     pub const STEP: &str = "step";
     /// The time.
@@ -839,8 +904,13 @@ pub mod validation {
     pub const METADATA: &[&str] = &[
         super::meta::VERSION,
         super::meta::KIND,
+        super::meta::GIT_REVISION,
+        super::meta::COMMAND,
         super::meta::SCENARIO_NAME,
         super::meta::SCENARIO,
+        super::meta::STEPS,
+        super::meta::OBSERVATIONS_FILE,
+        super::meta::OBSERVATIONS_SHA256,
         SUITE_NAME,
         SUITE,
         ALPHA,
@@ -870,6 +940,8 @@ pub mod validation {
         Case,
         /// `statistic`.
         Statistic,
+        /// `statistic_name`.
+        StatisticName,
         /// `step`.
         Step,
         /// `t`.
@@ -899,6 +971,7 @@ pub mod validation {
         vec![
             ColumnSpec::u64(CASE, Col::Case),
             ColumnSpec::u64(STATISTIC, Col::Statistic),
+            ColumnSpec::str(STATISTIC_NAME, Col::StatisticName),
             ColumnSpec::u64(STEP, Col::Step),
             ColumnSpec::f64(T, Col::T),
             ColumnSpec::opt_f64(VALUE, Col::Value),
@@ -944,8 +1017,13 @@ pub mod calibration {
     pub const METADATA: &[&str] = &[
         super::meta::VERSION,
         super::meta::KIND,
+        super::meta::GIT_REVISION,
+        super::meta::COMMAND,
         super::meta::SCENARIO_NAME,
         super::meta::SCENARIO,
+        super::meta::STEPS,
+        super::meta::OBSERVATIONS_FILE,
+        super::meta::OBSERVATIONS_SHA256,
         super::validation::SUITE_NAME,
         super::validation::SUITE,
         super::validation::ALPHA,
@@ -1129,5 +1207,150 @@ mod tests {
                 row: 1
             })
         );
+    }
+
+    #[test]
+    fn validation_and_expectation_columns() {
+        let v = validation::columns();
+        assert_eq!(
+            names(&v),
+            [
+                "case",
+                "statistic",
+                "statistic_name",
+                "step",
+                "t",
+                "value",
+                "df1",
+                "df2",
+                "p_raw",
+                "p_adjusted",
+                "reject",
+                "se",
+                "n_paths",
+                "ess"
+            ]
+        );
+        assert_eq!(v[2].role, validation::Col::StatisticName);
+        assert_eq!((v[2].ty, v[2].nullable), (ColumnType::Str, false));
+        assert_eq!(v[2].ty.arrow_type(), DataType::Utf8);
+        assert_eq!(v[2].ty.name(), "Utf8");
+        let e = expectation::columns(&s(&["a"]));
+        assert_eq!(
+            names(&e),
+            [
+                "point",
+                "x_a",
+                "estimate",
+                "std_error",
+                "log_estimate",
+                "closed_form",
+                "ess",
+                "n_killed",
+                "n_failed",
+                "degenerate"
+            ]
+        );
+        let last = e.last().unwrap();
+        assert_eq!(last.role, expectation::Col::Degenerate);
+        assert_eq!((last.ty, last.nullable), (ColumnType::Bool, false));
+        assert_eq!(expectation::ESS_WARNING, "cito.ess_warning");
+    }
+
+    #[test]
+    fn build_checks_string_columns() {
+        let v = validation::columns();
+        // Values for every column but `statistic` and `statistic_name`.
+        let base = |r: &validation::Col| match r {
+            validation::Col::Case | validation::Col::Step | validation::Col::NPaths => {
+                ColumnData::u64s([0])
+            }
+            validation::Col::Reject => ColumnData::bools([false]),
+            _ => ColumnData::f64s([1.0]),
+        };
+        let ok = build(&v, |r| match r {
+            validation::Col::Statistic => ColumnData::u64s([3]),
+            validation::Col::StatisticName => ColumnData::strs(["mean_chi2"]),
+            r => base(r),
+        })
+        .unwrap();
+        assert_eq!(
+            ok.column("statistic_name").unwrap().as_str(),
+            Some(&["mean_chi2".to_string()][..])
+        );
+        // A string where the schema says UInt64, and the converse.
+        let str_for_u64 = build(&v, |r| match r {
+            validation::Col::Statistic | validation::Col::StatisticName => {
+                ColumnData::strs(["mean_chi2"])
+            }
+            r => base(r),
+        });
+        assert_eq!(
+            str_for_u64,
+            Err(SchemaError::Type {
+                column: "statistic".into(),
+                expected: "UInt64",
+                found: "Utf8"
+            })
+        );
+        let u64_for_str = build(&v, |r| match r {
+            validation::Col::Statistic | validation::Col::StatisticName => ColumnData::u64s([3]),
+            r => base(r),
+        });
+        assert_eq!(
+            u64_for_str,
+            Err(SchemaError::Type {
+                column: "statistic_name".into(),
+                expected: "Utf8",
+                found: "UInt64"
+            })
+        );
+    }
+
+    #[test]
+    fn metadata_numbers_are_exact_and_short() {
+        let values = [
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            0.05,
+            0.1,
+            1e-4,
+            9.999_999_999_999_999e-5,
+            123456.0,
+            1e15,
+            999_999_999_999_999.9,
+            1e20,
+            1e-300,
+            1.2345e-300,
+            5e-324,
+            f64::MIN_POSITIVE,
+            f64::MAX,
+            -f64::MAX,
+            -3.5e-7,
+            std::f64::consts::PI,
+            -0.000_123_456_789_012_345_67,
+            1.0 / 3.0,
+            -123_456_789_012_345.67,
+            -1.234_567_890_123_456_7e-300,
+        ];
+        for x in values {
+            let t = meta::number(x);
+            assert_eq!(t.parse::<f64>(), Ok(x), "{t}");
+            assert!(t.len() <= 25, "{t} is {} characters", t.len());
+        }
+        assert_eq!(meta::number(0.05), "0.05");
+        assert_eq!(meta::number(123456.0), "123456");
+        assert_eq!(meta::number(1e20), "1e20");
+        assert_eq!(meta::number(1e-300), "1e-300");
+        assert_eq!(meta::number(1.2345e-300), "1.2345e-300");
+        assert_eq!(meta::number(5e-324), "5e-324");
+        assert_eq!(meta::number(-3.5e-7), "-3.5e-7");
+        assert_eq!(meta::number(0.0), "0");
+        assert_eq!(meta::number(1e-4), "0.0001");
+        assert_eq!(meta::number(1e15), "1e15");
+        assert_eq!(meta::number(f64::NAN), "NaN");
+        assert_eq!(meta::number(f64::NEG_INFINITY), "-inf");
     }
 }

@@ -10,6 +10,8 @@ pub enum ColumnData {
     F64(Vec<Option<f64>>),
     /// Flags, `None` marking a missing value (written as a Parquet null).
     Bool(Vec<Option<bool>>),
+    /// UTF-8 strings, none missing (statistic names, ...).
+    Str(Vec<String>),
 }
 
 impl ColumnData {
@@ -19,6 +21,7 @@ impl ColumnData {
             ColumnData::U64(v) => v.len(),
             ColumnData::F64(v) => v.len(),
             ColumnData::Bool(v) => v.len(),
+            ColumnData::Str(v) => v.len(),
         }
     }
 
@@ -52,12 +55,18 @@ impl ColumnData {
         ColumnData::Bool(values.into_iter().map(Some).collect())
     }
 
-    /// A short name of the kind of column: `"u64"`, `"f64"` or `"bool"`.
+    /// A `Str` column of these values.
+    pub fn strs(values: impl IntoIterator<Item = impl Into<String>>) -> Self {
+        ColumnData::Str(values.into_iter().map(Into::into).collect())
+    }
+
+    /// A short name of the kind of column: `"u64"`, `"f64"`, `"bool"` or `"str"`.
     pub fn kind(&self) -> &'static str {
         match self {
             ColumnData::U64(_) => "u64",
             ColumnData::F64(_) => "f64",
             ColumnData::Bool(_) => "bool",
+            ColumnData::Str(_) => "str",
         }
     }
 }
@@ -92,6 +101,14 @@ impl Column {
     pub fn as_bool(&self) -> Option<&[Option<bool>]> {
         match &self.data {
             ColumnData::Bool(v) => Some(v),
+            _ => None,
+        }
+    }
+
+    /// The values if this is a `Str` column.
+    pub fn as_str(&self) -> Option<&[String]> {
+        match &self.data {
+            ColumnData::Str(v) => Some(v),
             _ => None,
         }
     }
@@ -139,6 +156,11 @@ impl Table {
     /// Appends a `bool` column.
     pub fn push_bool(&mut self, name: &str, v: Vec<bool>) {
         self.push(name, ColumnData::Bool(v.into_iter().map(Some).collect()));
+    }
+
+    /// Appends a `Str` column.
+    pub fn push_str(&mut self, name: &str, v: Vec<String>) {
+        self.push(name, ColumnData::Str(v));
     }
 
     /// Appends a nullable `Bool` column.

@@ -28,7 +28,7 @@ use crate::linalg::{Whitening, sym_eigen};
 use crate::perturb::Perturbation;
 use crate::reference::{RefStep, reference};
 use cito_engine::SamplerInfo;
-use cito_engine::Silent;
+use cito_engine::{Progress, Silent};
 use cito_model::Scenario;
 
 /// The variance inflation `κ = N Var(m̂) / σ²` of the weighted sampler's mean.
@@ -50,7 +50,16 @@ impl Kappa {
 
 /// Runs the pilot: `spec.replicates` weighted ensembles of `spec.paths` paths.
 pub fn pilot_kappa(scenario: &Scenario, spec: &CaseSpec) -> Result<Kappa, ValidateError> {
-    let runs = run_ensembles(scenario, spec, &Silent)?;
+    pilot_kappa_with(scenario, spec, &Silent)
+}
+
+/// [`pilot_kappa`], reporting the pilot's path-steps to `progress`.
+pub fn pilot_kappa_with(
+    scenario: &Scenario,
+    spec: &CaseSpec,
+    progress: &dyn Progress,
+) -> Result<Kappa, ValidateError> {
+    let runs = run_ensembles(scenario, spec, progress)?;
     let n = spec.paths as f64;
     let m = scenario.spec.dim();
     let (mut sum, mut count) = (0.0, 0usize);
