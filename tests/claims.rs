@@ -941,18 +941,27 @@ fn full_calibration_rates_of_the_readme() {
     assert_eq!(r, 0, "README: 0 of 200 runs rejected");
     assert_eq!(runs[0].n_tests, 1606);
     let rates = raw_rates(&runs);
+    // The rates as `cito validate --calibrate` prints them (`{:.4}` of k/n), which the
+    // README quotes in per cent: 0.0100 is "1.00 %". (Formatting 100·k/n with two
+    // decimals instead rounds 398/40000 = 0.995 % down to 0.99: the binary value of
+    // 0.995 lies below it.)
     let want = [
-        (Statistic::MeanChi2, "0.88", 80_400),
-        (Statistic::CovLr, "0.87", 80_400),
-        (Statistic::ControlMeanChi2, "1.00", 39_600),
-        (Statistic::MeanHotelling, "0.96", 40_400),
-        (Statistic::CovHotelling, "1.05", 40_400),
-        (Statistic::LogZT, "1.00", 40_000),
+        (Statistic::MeanChi2, "0.0088", 80_400),
+        (Statistic::CovLr, "0.0087", 80_400),
+        (Statistic::ControlMeanChi2, "0.0100", 39_600),
+        (Statistic::MeanHotelling, "0.0096", 40_400),
+        (Statistic::CovHotelling, "0.0105", 40_400),
+        (Statistic::LogZT, "0.0100", 40_000),
     ];
-    for (stat, pct, n) in want {
+    for (stat, rate, n) in want {
         let (_, k, m) = rates.iter().find(|x| x.0 == stat).unwrap();
-        let got = format!("{:.2}", 100.0 * *k as f64 / *m as f64);
-        assert_eq!((got.as_str(), *m), (pct, n), "{}", stat.name());
+        let got = format!("{:.4}", *k as f64 / *m as f64);
+        assert_eq!(
+            (got.as_str(), *m),
+            (rate, n),
+            "{} ({k} of {m})",
+            stat.name()
+        );
     }
 }
 

@@ -313,3 +313,38 @@ fn progress_bars_show_on_a_terminal_only() {
     let e = stderr(&o);
     assert!(!e.contains('%') && e.contains("s wall"), "{e}");
 }
+
+/// Before: `cito plan … | head -1` panicked with "failed printing to stdout: Broken
+/// pipe" and a backtrace. Now a reader that goes away ends the command quietly with
+/// status 141 (128 + SIGPIPE), as a shell pipeline expects; the twin, reading all of
+/// stdout, succeeds with status 0.
+#[test]
+fn a_closed_pipe_ends_the_command_quietly() {
+    use std::process::Stdio;
+    let s = scenario_path("linear-target.toml");
+    let args = [
+        "plan",
+        s.to_str().unwrap(),
+        "--sampler",
+        "closed-loop",
+        "--detect",
+        "q=1.05",
+    ];
+    let mut child = Command::new(env!("CARGO_BIN_EXE_cito"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The reader goes away before the first line (as `head` does after its lines):
+    // the command's first write to stdout finds the pipe closed.
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    let e = stderr(&o);
+    assert!(!e.contains("panicked"), "{e}");
+    assert_eq!(o.status.code(), Some(141), "{e}");
+
+    let o = cito(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).lines().count() > 2);
+}

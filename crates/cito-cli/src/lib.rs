@@ -75,6 +75,7 @@ enum Command {
 
 /// Runs the command line; the binary's `main`.
 pub fn main() -> ExitCode {
+    quiet_on_a_closed_pipe();
     let cli = Cli::parse();
     NO_CLOBBER.store(cli.no_clobber, Ordering::Relaxed);
     progress::set_quiet(cli.quiet);
@@ -102,6 +103,27 @@ pub fn main() -> ExitCode {
             ExitCode::from(2)
         }
     }
+}
+
+/// `cito plan … | head -1`: when the reader of stdout goes away, `println!` panics
+/// with "failed printing to stdout: Broken pipe". That is the reader's choice, not a
+/// bug: exit quietly with 141 (128 + SIGPIPE, what a shell reports for a command
+/// killed by SIGPIPE), and leave every other panic to the default hook.
+fn quiet_on_a_closed_pipe() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let text = info
+            .payload()
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| info.payload().downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if text.contains("failed printing to stdout") && text.contains("Broken pipe") {
+            cito_io::remove_temporary_files();
+            std::process::exit(141);
+        }
+        default(info);
+    }));
 }
 
 /// An error and its causes joined by `: `, leaving out a cause whose text the message

@@ -312,7 +312,8 @@ pub mod meta {
     pub const COMMAND: &str = "cito.command";
     /// The git commit the binary was built from (`unknown` outside a git checkout).
     pub const GIT_REVISION: &str = "cito.git_revision";
-    /// An observation scenario's observation file, as the scenario names it.
+    /// An observation scenario's observation file: the scenario's `file`, resolved
+    /// against the scenario's directory (e.g. `data/scenarios/../observations/x.csv`).
     pub const OBSERVATIONS_FILE: &str = "cito.observations_file";
     /// The SHA-256 of that file's bytes (hex).
     pub const OBSERVATIONS_SHA256: &str = "cito.observations_sha256";

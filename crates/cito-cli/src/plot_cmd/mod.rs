@@ -23,10 +23,11 @@
 //!   `cov_*` and `log_z` for a free or weighted one;
 //! * `cito plot validation REPORT.parquet` — a validation report (`cito.kind =
 //!   validation`, the level in `cito.alpha`; `--alpha` overrides or supplies it), in
-//!   either of two forms, since cito-io tables hold no strings:
-//!   - long, as `cito validate --report` writes it: one row per case, statistic and
+//!   either of two forms:
+//!   - long, as `cito validate --out` writes it: one row per case, statistic and
 //!     step, with `case`, `statistic` (integer codes, named by the metadata
-//!     `cito.statistics = "0=mean-chi2,1=cov-lr,…"`), `step`, `t`, `value` (the test
+//!     `cito.statistics = "1=mean-chi2,2=cov-lr,…"` and by the `statistic_name`
+//!     column, which the plot does not need), `step`, `t`, `value` (the test
 //!     statistic), `p_raw`, `p_adjusted`; case names in `cito.case.<i>.name`;
 //!   - wide: `step` (an integer), `t` and, for each statistic `S`, the float columns
 //!     `stat_<S>`, `p_<S>` and `p_adj_<S>` (null where not tested).

@@ -117,7 +117,7 @@ fn wide_report(input: &Input<'_>, t: &[f64]) -> Result<Vec<ValidationSeries>> {
     Ok(series)
 }
 
-/// The long report of `cito validate --report`: one row per case, statistic and step,
+/// The long report of `cito validate --out`: one row per case, statistic and step,
 /// with the columns `case`, `statistic` (a code; `cito.statistics` = `code=name,…`
 /// names them), `value`, `p_raw` and `p_adjusted`; case names in `cito.case.<i>.name`.
 fn long_report(input: &Input<'_>, t: &[f64], only: Option<u64>) -> Result<Vec<ValidationSeries>> {
