@@ -353,11 +353,11 @@ fn calibrate(args: &ValidateArgs, plan: &Plan, bar: &Bar) -> Result<ExitCode> {
         .expect("the calibration report follows its schema");
         let mut meta = common_metadata(plan, "calibration");
         meta.extend([
-            ("cito.seeds".into(), seeds.to_string()),
-            ("cito.rejections".into(), rejections.to_string()),
-            ("cito.rate".into(), number(cal.rate())),
-            ("cito.ci99_lower".into(), number(cal.lower)),
-            ("cito.ci99_upper".into(), number(cal.upper)),
+            (calibration::SEEDS.into(), seeds.to_string()),
+            (calibration::REJECTIONS.into(), rejections.to_string()),
+            (calibration::RATE.into(), number(cal.rate())),
+            (calibration::CI99_LOWER.into(), number(cal.lower)),
+            (calibration::CI99_UPPER.into(), number(cal.upper)),
         ]);
         crate::write_table(path, &t, &meta)?;
     }
@@ -615,7 +615,7 @@ fn common_metadata(plan: &Plan, kind: &str) -> Vec<(String, String)> {
     meta.push((validation::ALPHA.into(), number(plan.alpha)));
     for (i, c) in plan.cases.iter().enumerate() {
         let spec = &c.spec;
-        let key = |k: &str| format!("cito.case.{i}.{k}");
+        let key = |k: &str| cito_io::schema::meta::case(i, k);
         meta.extend([
             (key("name"), spec.name.clone()),
             (key("scenario_name"), c.scenario.name.clone()),
@@ -663,10 +663,11 @@ fn run_metadata(plan: &Plan, run: &ValidationRun) -> Vec<(String, String)> {
         } else {
             Verdict::Pass
         };
-        meta.push((format!("cito.case.{i}.tested"), c.tested.to_string()));
-        meta.push((format!("cito.case.{i}.verdict"), v.word().to_lowercase()));
+        let key = |k: &str| cito_io::schema::meta::case(i, k);
+        meta.push((key("tested"), c.tested.to_string()));
+        meta.push((key("verdict"), v.word().to_lowercase()));
         if let Some(r) = &c.inexact {
-            meta.push((format!("cito.case.{i}.inexact"), r.clone()));
+            meta.push((key("inexact"), r.clone()));
         }
     }
     meta
