@@ -10,7 +10,10 @@ use crate::kernels::{split_cols, split_cols_mut};
 use cito_model::traits::LinearizationMut;
 use cito_model::{Drift, Model, ModelSpec, Potential};
 
-/// Paths per chunk of the batched 2-D kernel: its scratch (23 arrays) stays in L1.
+/// Paths per chunk of the batched 2-D kernel: its scratch (23 arrays, 12 kB) stays in
+/// L1. (128 would spread the fixed cost of the model calls further, but then the
+/// potential's 4 kB `∂l/∂x` fill takes glibc's `rep stosb` path, which callgrind counts
+/// byte by byte: +30 instructions per path-step in `scripts/instructions.sh`.)
 const CHUNK: usize = 64;
 
 /// The per-step constants of the batched 2-D kernel.
@@ -39,13 +42,10 @@ impl Consts2 {
 
 /// Scratch of the batched 2-D kernel for one chunk of `len ≤ CHUNK` paths: the
 /// model's outputs (`COLS` structure-of-arrays columns of stride `len`, see the `C_*`
-/// column indices), the intermediates between the passes of [`riccati_lanes`], and the
-/// per-lane failure codes.
+/// column indices) and the per-lane failure codes.
 #[derive(Debug, Clone)]
 pub(super) struct Chunk2 {
     buf: Vec<f64>,
-    mid: Vec<f64>,
-    out: Vec<f64>,
     pub(super) code: Vec<u64>,
 }
 
@@ -63,25 +63,10 @@ const C_G: usize = 17;
 const C_W: usize = 19;
 const COLS: usize = 23;
 
-/// Columns of [`Chunk2::mid`] (pass 1 → 2): `P⁻`, `S`, `M = D P⁻`, `Σ_ν`.
-const M_PM: usize = 0;
-const M_SG: usize = 3;
-const M_M: usize = 6;
-const M_SIG: usize = 10;
-const MID_COLS: usize = 13;
-
-/// Columns of [`Chunk2::out`] (pass 2 → 3): `P⁺`, `x̂⁺`, `u`.
-const O_PP: usize = 0;
-const O_XP: usize = 3;
-const O_U: usize = 5;
-const OUT_COLS: usize = 7;
-
 impl Chunk2 {
     pub(super) fn new() -> Self {
         Chunk2 {
             buf: vec![0.0; COLS * CHUNK],
-            mid: vec![0.0; MID_COLS * CHUNK],
-            out: vec![0.0; OUT_COLS * CHUNK],
             code: vec![0; CHUNK],
         }
     }
@@ -104,7 +89,8 @@ fn pivot_ok(a: f64) -> bool {
 
 /// One step of the closed-loop update for a chunk of paths with `m = n = p = 2`:
 /// the batched model calls (drift and Jacobian, the potential's linearisation at
-/// `x̂⁻`), then [`riccati_lanes`].
+/// `x̂⁻`), then [`riccati_lanes`]. Returns whether a lane failed (those lanes have a
+/// non-zero `sc.code`; without a failure the codes are all 0).
 pub(super) fn chunk_2x2<M: Model>(
     model: &M,
     pot: &M::Potential,
@@ -112,7 +98,7 @@ pub(super) fn chunk_2x2<M: Model>(
     k: usize,
     sc: &mut Chunk2,
     st: Lanes2<'_>,
-) {
+) -> bool {
     let spec = model.spec();
     let Lanes2 {
         x: [xa, xb],
@@ -138,9 +124,17 @@ pub(super) fn chunk_2x2<M: Model>(
         let [x0, x1] = split_cols::<2>(&head[col(C_X)..], len);
         let [f0, f1] = split_cols::<2>(&head[col(C_F)..], len);
         let dt = c.dt;
-        for i in 0..len {
-            m0[i] = x0[i] + f0[i] * dt;
-            m1[i] = x1[i] + f1[i] * dt;
+        if dt == 1.0 {
+            // `f · 1 = f` exactly: the same values without the products.
+            for i in 0..len {
+                m0[i] = x0[i] + f0[i];
+                m1[i] = x1[i] + f1[i];
+            }
+        } else {
+            for i in 0..len {
+                m0[i] = x0[i] + f0[i] * dt;
+                m1[i] = x1[i] + f1[i] * dt;
+            }
         }
     }
     let shape = {
@@ -165,8 +159,6 @@ pub(super) fn chunk_2x2<M: Model>(
     kernel(
         c,
         &sc.buf[..COLS * len],
-        &mut sc.mid[..MID_COLS * len],
-        &mut sc.out[..OUT_COLS * len],
         ea,
         eb,
         xa,
@@ -177,15 +169,13 @@ pub(super) fn chunk_2x2<M: Model>(
         ua,
         ub,
         &mut sc.code[..len],
-    );
+    )
 }
 
 /// The signature of the [`riccati_lanes`] specialisations.
 type Kernel = fn(
     &Consts2,
     &[f64],
-    &mut [f64],
-    &mut [f64],
     &[f64],
     &[f64],
     &mut [f64],
@@ -196,7 +186,7 @@ type Kernel = fn(
     &mut [f64],
     &mut [f64],
     &mut [u64],
-);
+) -> bool;
 
 /// `Σ_ν = W⁻¹` of a symmetric 2 × 2 `W = [[w00, w01], [w01, w11]]` by its adjugate,
 /// and whether `W` is positive definite (leading entry and determinant positive and
@@ -218,39 +208,221 @@ fn blend(ok: bool, new: f64, old: f64) -> f64 {
     f64::from_bits((new.to_bits() & m) | (old.to_bits() & !m))
 }
 
-/// The prediction, update, control and draw of every lane of a chunk, in
-/// straight-line, branch-free code that the loop vectoriser turns into 4-wide AVX2.
-/// The Riccati algebra is that of [`update_path`] written out for 2 × 2 matrices:
-/// `Σ_ν = W⁻¹` and `S⁻¹` by their adjugates (positive definite iff the leading entry
-/// and the determinant are positive), `P⁺` by the Joseph form, the draw by the
-/// Cholesky factor of `P⁺`.
+/// The inputs of one lane's update: the model's outputs at the lane's state (the
+/// [`Chunk2::buf`] columns), its covariance and its two normals.
+#[derive(Debug, Clone, Copy)]
+struct LaneIn {
+    /// `∂f/∂x` at `x` (row-major).
+    j: [f64; 4],
+    /// Packed `P`: (0,0), (0,1), (1,1).
+    p: [f64; 3],
+    /// `∇²_l V` (row-major; unused with `CONST_W`).
+    w: [f64; 4],
+    /// `∂l/∂x` (row-major; unused with `IDENT`).
+    d: [f64; 4],
+    /// `l`, `V` at `x̂⁻`.
+    l: [f64; 2],
+    v: f64,
+    /// `x̂⁻`.
+    xm: [f64; 2],
+    /// `∇V` at `x̂⁻`.
+    g: [f64; 2],
+    eps: [f64; 2],
+}
+
+/// One lane's results: the new state, packed `P⁺`, `u`, and the checks of
+/// [`update_path`](super::general::update_path) in its order.
+#[derive(Debug, Clone, Copy)]
+struct LaneOut {
+    xn: [f64; 2],
+    pp: [f64; 3],
+    u: [f64; 2],
+    /// Every check passed (cheaply combined; see [`lane_update`]).
+    ok: bool,
+    /// The first failing check's code (0 if none), for the cold path.
+    code: u64,
+}
+
+/// The per-chunk constants of [`lane_update`].
+#[derive(Debug, Clone, Copy)]
+struct LaneConsts {
+    dt: f64,
+    inv_dt: f64,
+    qd: [f64; 3],
+    g: [f64; 4],
+    /// `Σ_ν` and whether `W` is positive definite, when `CONST_W`.
+    const_sigma: ([f64; 3], bool),
+}
+
+/// The prediction, update, control and draw of one lane, in straight-line,
+/// branch-free code (the loop over lanes vectorises it). The Riccati algebra is that
+/// of [`update_path`] written out for 2 × 2 matrices: `Σ_ν = W⁻¹` and `S⁻¹` by their
+/// adjugates (positive definite iff the leading entry and the determinant are
+/// positive), `P⁺` by the Joseph form, the draw by the Cholesky factor of `P⁺`.
 ///
-/// It runs in three passes over the chunk — prediction and `S`; gain, `x̂⁺`, `u` and
-/// `P⁺`; the draw — with the intermediates in `mid` and `out`: one loop would carry a
-/// dependency chain of two divisions and two square roots through ~300 instructions,
-/// more than the out-of-order window overlaps across lanes. (A function of its own so
-/// that every slice is a separate `noalias` argument: with the slices as locals LLVM
-/// would need a run-time alias check per pair and gives up.)
+/// `ok` is the conjunction of all the checks, formed with fewer operations than the
+/// first-failure `code` (which the hot loop does not use, so the compiler drops it):
+/// with `chol(P⁺)` passing, `P⁺` is finite (a non-finite `p01` or `p11` makes the
+/// second pivot `−∞` or NaN), and with finite normals (they always are) a finite draw
+/// means a finite `x̂⁺`, so of the non-finiteness checks only those of the pivots, `l`,
+/// `V`, the draw and `u` are needed.
+///
+/// [`update_path`]: super::general::update_path
+#[inline(always)]
+fn lane_update<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
+    c: &LaneConsts,
+    x: &LaneIn,
+) -> LaneOut {
+    let (dt, inv_dt) = if UNIT_DT {
+        (1.0, 1.0)
+    } else {
+        (c.dt, c.inv_dt)
+    };
+    // `× Δt` and `× 1/Δt`, dropped when Δt = 1 (`x · 1 = x` exactly).
+    let tdt = |v: f64| if UNIT_DT { v } else { v * dt };
+    let tinv = |v: f64| if UNIT_DT { v } else { v * inv_dt };
+
+    // P⁻ = F P Fᵀ + Q Δt (F = I + J Δt), Σ_ν = W⁻¹, S = Σ_ν/Δt + H P⁻ Hᵀ.
+    let [j00, j01, j10, j11] = x.j;
+    let (f00, f01) = (1.0 + tdt(j00), tdt(j01));
+    let (f10, f11) = (tdt(j10), 1.0 + tdt(j11));
+    let [p00, p01, p11] = x.p;
+    let (t00, t01) = (f00 * p00 + f01 * p01, f00 * p01 + f01 * p11);
+    let (t10, t11) = (f10 * p00 + f11 * p01, f10 * p01 + f11 * p11);
+    let [qd00, qd01, qd11] = c.qd;
+    let pm00 = (t00 * f00 + t01 * f01) + qd00;
+    let pm01 = (t00 * f10 + t01 * f11) + qd01;
+    let pm11 = (t10 * f10 + t11 * f11) + qd11;
+    let ([s00, s01, s11], w_pd) = if CONST_W {
+        c.const_sigma
+    } else {
+        let [w00, w01, w10, w11] = x.w;
+        sigma_of(w00, 0.5 * (w01 + w10), w11)
+    };
+    // M = D P⁻ (H P⁻ = −M), H P⁻ Hᵀ = M Dᵀ.
+    let [d00, d01, d10, d11] = x.d;
+    let (m00, m01, m10, m11, hph00, hph01, hph11) = if IDENT {
+        (pm00, pm01, pm01, pm11, pm00, pm01, pm11)
+    } else {
+        let (m00, m01) = (d00 * pm00 + d01 * pm01, d00 * pm01 + d01 * pm11);
+        let (m10, m11) = (d10 * pm00 + d11 * pm01, d10 * pm01 + d11 * pm11);
+        (
+            m00,
+            m01,
+            m10,
+            m11,
+            m00 * d00 + m01 * d01,
+            m00 * d10 + m01 * d11,
+            m10 * d10 + m11 * d11,
+        )
+    };
+    let sg00 = tinv(s00) + hph00;
+    let sg01 = tinv(s01) + hph01;
+    let sg11 = tinv(s11) + hph11;
+    let [l0, l1] = x.l;
+    let v = x.v;
+    let l_finite = l0 * 0.0 + l1 * 0.0 == 0.0;
+
+    // Kᵀ = S⁻¹ H P⁻ = −S⁻¹ M, ν = Σ_ν g, x̂⁺ = x̂⁻ + K ν, u = G (x̂⁺ − x̂⁻),
+    // A = I − K H = I + K D, P⁺ = A P⁻ Aᵀ + K (Σ_ν/Δt) Kᵀ.
+    let det_s = sg00 * sg11 - sg01 * sg01;
+    let s_pd = pivot_ok(sg00) & pivot_ok(det_s);
+    let rs = 1.0 / det_s;
+    let (i00, i01, i11) = (sg11 * rs, -sg01 * rs, sg00 * rs);
+    // kRC = Kᵀ[r][c].
+    let (k00, k01) = (-(i00 * m00 + i01 * m10), -(i00 * m01 + i01 * m11));
+    let (k10, k11) = (-(i01 * m00 + i11 * m10), -(i01 * m01 + i11 * m11));
+    let [g0, g1] = x.g;
+    let (nu0, nu1) = (s00 * g0 + s01 * g1, s01 * g0 + s11 * g1);
+    let (dx0, dx1) = (k00 * nu0 + k10 * nu1, k01 * nu0 + k11 * nu1);
+    let [g00, g01, g10, g11] = c.g;
+    let (u0, u1) = (g00 * dx0 + g01 * dx1, g10 * dx0 + g11 * dx1);
+    let (xp0, xp1) = (x.xm[0] + dx0, x.xm[1] + dx1);
+    let (a00, a01, a10, a11) = if IDENT {
+        (1.0 + k00, k10, k01, 1.0 + k11)
+    } else {
+        (
+            1.0 + (k00 * d00 + k10 * d10),
+            k00 * d01 + k10 * d11,
+            k01 * d00 + k11 * d10,
+            1.0 + (k01 * d01 + k11 * d11),
+        )
+    };
+    let (sd00, sd01, sd11) = (tinv(s00), tinv(s01), tinv(s11)); // Σ_ν/Δt
+    let (e00, e01) = (a00 * pm00 + a01 * pm01, a00 * pm01 + a01 * pm11);
+    let (e10, e11) = (a10 * pm00 + a11 * pm01, a10 * pm01 + a11 * pm11);
+    let (z00, z01) = (sd00 * k00 + sd01 * k10, sd00 * k01 + sd01 * k11);
+    let (z10, z11) = (sd01 * k00 + sd11 * k10, sd01 * k01 + sd11 * k11);
+    let pp00 = (e00 * a00 + e01 * a01) + (k00 * z00 + k10 * z10);
+    let pp01 = (e00 * a10 + e01 * a11) + (k00 * z01 + k10 * z11);
+    let pp11 = (e10 * a10 + e11 * a11) + (k01 * z01 + k11 * z11);
+
+    // The draw x ← x̂⁺ + chol(P⁺) ε: chol(P⁺) = [[√p00, 0], [p01/√p00, √(p11 − p01²/p00)]],
+    // with p01/p00 and √p00 side by side (a shorter chain than p01/√p00 after the root).
+    let q = pp01 / pp00;
+    let r00 = pp00.sqrt();
+    let piv1 = pp11 - pp01 * q;
+    let r10 = q * r00;
+    let r11 = piv1.sqrt();
+    let p_pd = pivot_ok(pp00) & pivot_ok(piv1);
+    let [ea, eb] = x.eps;
+    let xn0 = xp0 + r00 * ea;
+    let xn1 = (xp1 + r10 * ea) + r11 * eb;
+
+    // Every check at once: the pivots positive (the smallest of them) and, with the
+    // other values that must be finite, finite (`y · 0 = 0` exactly for finite `y`, NaN
+    // otherwise, and a NaN pivot fails both tests).
+    let min = |a: f64, b: f64| if a < b { a } else { b };
+    let pivots = min(min(sg00, det_s), min(pp00, piv1));
+    let zeros = ((sg00 * 0.0 + det_s * 0.0) + (pp00 * 0.0 + piv1 * 0.0))
+        + ((l0 * 0.0 + l1 * 0.0 + v * 0.0) + (xn0 * 0.0 + xn1 * 0.0 + u0 * 0.0 + u1 * 0.0));
+    let ok = w_pd & (pivots > 0.0) & (zeros == 0.0);
+
+    // The first failing check, in the order of `update_path`.
+    let mut cd = if w_pd { 0 } else { CODE_NOT_PD };
+    cd = if v.is_infinite() { CODE_DOMAIN } else { cd };
+    cd = if v.is_nan() | !l_finite {
+        CODE_NON_FINITE
+    } else {
+        cd
+    };
+    let out_finite =
+        xp0 * 0.0 + xp1 * 0.0 + pp00 * 0.0 + pp01 * 0.0 + pp11 * 0.0 + u0 * 0.0 + u1 * 0.0 == 0.0;
+    let xn_finite = xn0 * 0.0 + xn1 * 0.0 == 0.0;
+    let cd = first_failure(cd, !s_pd, CODE_NOT_PD);
+    let cd = first_failure(cd, !out_finite, CODE_NON_FINITE);
+    let cd = first_failure(cd, !p_pd, CODE_NOT_PD);
+    let code = first_failure(cd, !xn_finite, CODE_NON_FINITE);
+    LaneOut {
+        xn: [xn0, xn1],
+        pp: [pp00, pp01, pp11],
+        u: [u0, u1],
+        ok,
+        code,
+    }
+}
+
+/// Every lane of a chunk through [`lane_update`] in one loop, the state kept in
+/// registers from the model's outputs to the new state; the lanes that passed every
+/// check take their new state, and `code` gets 0 for them. The others keep their state
+/// and get the code of their first failing check from a (rare, cold) second
+/// evaluation of the same lane. Dead paths are not masked here (a `bool` mask in the
+/// loop stops the vectoriser): they run on from their last good state, are never
+/// counted again (the caller only looks at the codes of live paths) and are never
+/// observed (statistics and recorded paths skip them).
 ///
 /// The specialisations drop arithmetic whose result is known, and nothing else, so
 /// they give the values of the general kernel: `IDENT` (`∂l/∂x = I` in every lane:
 /// `H P⁻ = −P⁻`, `I − K H = I + K`), `CONST_W` (one `∇²_l V` for the chunk: `Σ_ν`
 /// once, not per lane), `UNIT_DT` (`Δt = 1`: no products with `Δt` or `1/Δt`).
 ///
-/// `inp` holds the chunk's [`Chunk2::buf`] columns. A lane whose update fails keeps
-/// its state and gets a non-zero `code` (the first failing check in the order of
-/// [`update_path`]). Dead paths are not masked here (a `bool` mask in the loop stops
-/// the vectoriser): they run on from their last good state, are never counted again
-/// (the caller only looks at the codes of live paths) and are never observed
-/// (statistics and recorded paths skip them).
-///
-/// [`update_path`]: super::general::update_path
+/// `inp` holds the chunk's [`Chunk2::buf`] columns. (A function of its own so that
+/// every slice is a separate `noalias` argument: with the slices as locals LLVM would
+/// need a run-time alias check per pair and gives up.)
 #[inline(never)]
 fn riccati_lanes<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
     c: &Consts2,
     inp: &[f64],
-    mid: &mut [f64],
-    out: &mut [f64],
     ea: &[f64],
     eb: &[f64],
     xa: &mut [f64],
@@ -261,193 +433,86 @@ fn riccati_lanes<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
     ua: &mut [f64],
     ub: &mut [f64],
     code: &mut [u64],
-) {
+) -> bool {
     let len = code.len();
     let at = |k: usize| &inp[k * len..(k + 1) * len];
-    let (dt, inv_dt) = if UNIT_DT {
-        (1.0, 1.0)
-    } else {
-        (c.dt, c.inv_dt)
-    };
-    // `× Δt` and `× 1/Δt`, dropped when Δt = 1 (`x · 1 = x` exactly).
-    let tdt = |x: f64| if UNIT_DT { x } else { x * dt };
-    let tinv = |x: f64| if UNIT_DT { x } else { x * inv_dt };
     let (w00s, w01s, w10s, w11s) = (at(C_W), at(C_W + 1), at(C_W + 2), at(C_W + 3));
-    let const_sigma = if CONST_W && len > 0 {
-        sigma_of(w00s[0], 0.5 * (w01s[0] + w10s[0]), w11s[0])
-    } else {
-        ([0.0; 3], true)
+    let lc = LaneConsts {
+        dt: c.dt,
+        inv_dt: c.inv_dt,
+        qd: c.qd,
+        g: c.g,
+        const_sigma: if CONST_W && len > 0 {
+            sigma_of(w00s[0], 0.5 * (w01s[0] + w10s[0]), w11s[0])
+        } else {
+            ([0.0; 3], true)
+        },
     };
     let (d00s, d01s, d10s, d11s) = (at(C_DL), at(C_DL + 1), at(C_DL + 2), at(C_DL + 3));
+    let (j00s, j01s, j10s, j11s) = (at(C_JAC), at(C_JAC + 1), at(C_JAC + 2), at(C_JAC + 3));
+    let (l0s, l1s, vs) = (at(C_L), at(C_L + 1), at(C_V));
+    let (xm0s, xm1s) = (at(C_XM), at(C_XM + 1));
+    let (g0s, g1s) = (at(C_G), at(C_G + 1));
+    let (ea, eb) = (&ea[..len], &eb[..len]);
+    let (xa, xb, ua, ub) = (
+        &mut xa[..len],
+        &mut xb[..len],
+        &mut ua[..len],
+        &mut ub[..len],
+    );
     let (c00, c01, c11) = (&mut c00[..len], &mut c01[..len], &mut c11[..len]);
-    let code = &mut code[..len];
-
-    // Pass 1: P⁻ = F P Fᵀ + Q Δt (F = I + J Δt), Σ_ν = W⁻¹, S = Σ_ν/Δt + H P⁻ Hᵀ, and
-    // the checks of l, V and W.
-    {
-        let (j00s, j01s, j10s, j11s) = (at(C_JAC), at(C_JAC + 1), at(C_JAC + 2), at(C_JAC + 3));
-        let (l0s, l1s, vs) = (at(C_L), at(C_L + 1), at(C_V));
-        let (pm, rest) = mid.split_at_mut(M_SG * len);
-        let (sg, rest) = rest.split_at_mut((M_M - M_SG) * len);
-        let (mm, sig) = rest.split_at_mut((M_SIG - M_M) * len);
-        let [pm00s, pm01s, pm11s] = split_cols_mut::<3>(pm, len);
-        let [sg00s, sg01s, sg11s] = split_cols_mut::<3>(sg, len);
-        let [m00s, m01s, m10s, m11s] = split_cols_mut::<4>(mm, len);
-        let [s00s, s01s, s11s] = split_cols_mut::<3>(sig, len);
-        let [qd00, qd01, qd11] = c.qd;
-        for i in 0..len {
-            let (f00, f01) = (1.0 + tdt(j00s[i]), tdt(j01s[i]));
-            let (f10, f11) = (tdt(j10s[i]), 1.0 + tdt(j11s[i]));
-            let (p00, p01, p11) = (c00[i], c01[i], c11[i]);
-            let (t00, t01) = (f00 * p00 + f01 * p01, f00 * p01 + f01 * p11);
-            let (t10, t11) = (f10 * p00 + f11 * p01, f10 * p01 + f11 * p11);
-            let pm00 = (t00 * f00 + t01 * f01) + qd00;
-            let pm01 = (t00 * f10 + t01 * f11) + qd01;
-            let pm11 = (t10 * f10 + t11 * f11) + qd11;
-            let ([s00, s01, s11], w_pd) = if CONST_W {
-                const_sigma
-            } else {
-                sigma_of(w00s[i], 0.5 * (w01s[i] + w10s[i]), w11s[i])
-            };
-            // M = D P⁻ (H P⁻ = −M), H P⁻ Hᵀ = M Dᵀ.
-            let (hph00, hph01, hph11) = if IDENT {
-                (pm00, pm01, pm11)
-            } else {
-                let (d00, d01, d10, d11) = (d00s[i], d01s[i], d10s[i], d11s[i]);
-                let (m00, m01) = (d00 * pm00 + d01 * pm01, d00 * pm01 + d01 * pm11);
-                let (m10, m11) = (d10 * pm00 + d11 * pm01, d10 * pm01 + d11 * pm11);
-                (m00s[i], m01s[i], m10s[i], m11s[i]) = (m00, m01, m10, m11);
-                (
-                    m00 * d00 + m01 * d01,
-                    m00 * d10 + m01 * d11,
-                    m10 * d10 + m11 * d11,
-                )
-            };
-            (pm00s[i], pm01s[i], pm11s[i]) = (pm00, pm01, pm11);
-            sg00s[i] = tinv(s00) + hph00;
-            sg01s[i] = tinv(s01) + hph01;
-            sg11s[i] = tinv(s11) + hph11;
-            if !CONST_W {
-                (s00s[i], s01s[i], s11s[i]) = (s00, s01, s11);
+    // (A macro, not a closure: the closure is called from two loops, LLVM does not
+    // inline it, and the hot loop no longer vectorises.)
+    macro_rules! lane_in {
+        ($i:expr) => {{
+            let i = $i;
+            LaneIn {
+                j: [j00s[i], j01s[i], j10s[i], j11s[i]],
+                p: [c00[i], c01[i], c11[i]],
+                w: if CONST_W {
+                    [0.0; 4]
+                } else {
+                    [w00s[i], w01s[i], w10s[i], w11s[i]]
+                },
+                d: if IDENT {
+                    [0.0; 4]
+                } else {
+                    [d00s[i], d01s[i], d10s[i], d11s[i]]
+                },
+                l: [l0s[i], l1s[i]],
+                v: vs[i],
+                xm: [xm0s[i], xm1s[i]],
+                g: [g0s[i], g1s[i]],
+                eps: [ea[i], eb[i]],
             }
-            let (l0, l1, v) = (l0s[i], l1s[i], vs[i]);
-            let l_finite = l0 * 0.0 + l1 * 0.0 == 0.0;
-            // The first failing check, in the order of `update_path`.
-            let mut cd = if w_pd { 0 } else { CODE_NOT_PD };
-            cd = if v.is_infinite() { CODE_DOMAIN } else { cd };
-            cd = if v.is_nan() | !l_finite {
-                CODE_NON_FINITE
-            } else {
-                cd
-            };
-            code[i] = cd;
-        }
+        }};
     }
-
-    // Pass 2: Kᵀ = S⁻¹ H P⁻ = −S⁻¹ M, ν = Σ_ν g, x̂⁺ = x̂⁻ + K ν, u = G (x̂⁺ − x̂⁻),
-    // A = I − K H = I + K D, P⁺ = A P⁻ Aᵀ + K (Σ_ν/Δt) Kᵀ.
-    {
-        let (xm0s, xm1s) = (at(C_XM), at(C_XM + 1));
-        let (g0s, g1s) = (at(C_G), at(C_G + 1));
-        let mc = |k: usize| &mid[k * len..(k + 1) * len];
-        let (pm00s, pm01s, pm11s) = (mc(M_PM), mc(M_PM + 1), mc(M_PM + 2));
-        let (sg00s, sg01s, sg11s) = (mc(M_SG), mc(M_SG + 1), mc(M_SG + 2));
-        let (m00s, m01s, m10s, m11s) = (mc(M_M), mc(M_M + 1), mc(M_M + 2), mc(M_M + 3));
-        let (s00s, s01s, s11s) = (mc(M_SIG), mc(M_SIG + 1), mc(M_SIG + 2));
-        let [pp00s, pp01s, pp11s, xp0s, xp1s, u0s, u1s] = split_cols_mut::<7>(out, len);
-        let [g00, g01, g10, g11] = c.g;
+    let mut any_bad = false;
+    for i in 0..len {
+        let o = lane_update::<IDENT, CONST_W, UNIT_DT>(&lc, &lane_in!(i));
+        let ok = o.ok;
+        any_bad |= !ok;
+        code[i] = u64::from(!ok);
+        xa[i] = blend(ok, o.xn[0], xa[i]);
+        xb[i] = blend(ok, o.xn[1], xb[i]);
+        c00[i] = blend(ok, o.pp[0], c00[i]);
+        c01[i] = blend(ok, o.pp[1], c01[i]);
+        c11[i] = blend(ok, o.pp[2], c11[i]);
+        ua[i] = blend(ok, o.u[0], ua[i]);
+        ub[i] = blend(ok, o.u[1], ub[i]);
+    }
+    if any_bad {
+        // The failed lanes kept their covariance: the same evaluation again, for the
+        // code of the first failing check.
         for i in 0..len {
-            let (pm00, pm01, pm11) = (pm00s[i], pm01s[i], pm11s[i]);
-            let (m00, m01, m10, m11) = if IDENT {
-                (pm00, pm01, pm01, pm11)
-            } else {
-                (m00s[i], m01s[i], m10s[i], m11s[i])
-            };
-            let [s00, s01, s11] = if CONST_W {
-                const_sigma.0
-            } else {
-                [s00s[i], s01s[i], s11s[i]]
-            };
-            let (sg00, sg01, sg11) = (sg00s[i], sg01s[i], sg11s[i]);
-            let det_s = sg00 * sg11 - sg01 * sg01;
-            let s_pd = pivot_ok(sg00) & pivot_ok(det_s);
-            let rs = 1.0 / det_s;
-            let (i00, i01, i11) = (sg11 * rs, -sg01 * rs, sg00 * rs);
-            // kRC = Kᵀ[r][c].
-            let (k00, k01) = (-(i00 * m00 + i01 * m10), -(i00 * m01 + i01 * m11));
-            let (k10, k11) = (-(i01 * m00 + i11 * m10), -(i01 * m01 + i11 * m11));
-            let (g0, g1) = (g0s[i], g1s[i]);
-            let (nu0, nu1) = (s00 * g0 + s01 * g1, s01 * g0 + s11 * g1);
-            let (dx0, dx1) = (k00 * nu0 + k10 * nu1, k01 * nu0 + k11 * nu1);
-            let (u0, u1) = (g00 * dx0 + g01 * dx1, g10 * dx0 + g11 * dx1);
-            let (xp0, xp1) = (xm0s[i] + dx0, xm1s[i] + dx1);
-            let (a00, a01, a10, a11) = if IDENT {
-                (1.0 + k00, k10, k01, 1.0 + k11)
-            } else {
-                let (d00, d01, d10, d11) = (d00s[i], d01s[i], d10s[i], d11s[i]);
-                (
-                    1.0 + (k00 * d00 + k10 * d10),
-                    k00 * d01 + k10 * d11,
-                    k01 * d00 + k11 * d10,
-                    1.0 + (k01 * d01 + k11 * d11),
-                )
-            };
-            let (sd00, sd01, sd11) = (tinv(s00), tinv(s01), tinv(s11)); // Σ_ν/Δt
-            let (e00, e01) = (a00 * pm00 + a01 * pm01, a00 * pm01 + a01 * pm11);
-            let (e10, e11) = (a10 * pm00 + a11 * pm01, a10 * pm01 + a11 * pm11);
-            let (z00, z01) = (sd00 * k00 + sd01 * k10, sd00 * k01 + sd01 * k11);
-            let (z10, z11) = (sd01 * k00 + sd11 * k10, sd01 * k01 + sd11 * k11);
-            let pp00 = (e00 * a00 + e01 * a01) + (k00 * z00 + k10 * z10);
-            let pp01 = (e00 * a10 + e01 * a11) + (k00 * z01 + k10 * z11);
-            let pp11 = (e10 * a10 + e11 * a11) + (k01 * z01 + k11 * z11);
-            let out_finite =
-                xp0 * 0.0 + xp1 * 0.0 + pp00 * 0.0 + pp01 * 0.0 + pp11 * 0.0 + u0 * 0.0 + u1 * 0.0
-                    == 0.0;
-            (pp00s[i], pp01s[i], pp11s[i]) = (pp00, pp01, pp11);
-            (xp0s[i], xp1s[i], u0s[i], u1s[i]) = (xp0, xp1, u0, u1);
-            let cd = first_failure(code[i], !s_pd, CODE_NOT_PD);
-            code[i] = first_failure(cd, !out_finite, CODE_NON_FINITE);
+            if code[i] != 0 {
+                let o = lane_update::<IDENT, CONST_W, UNIT_DT>(&lc, &lane_in!(i));
+                // (0 only with a non-finite normal, which the generator never gives.)
+                code[i] = if o.code != 0 { o.code } else { CODE_NON_FINITE };
+            }
         }
     }
-
-    // Pass 3: the draw x ← x̂⁺ + chol(P⁺) ε, and the new state of the lanes that passed.
-    {
-        let oc = |k: usize| &out[k * len..(k + 1) * len];
-        let (pp00s, pp01s, pp11s) = (oc(O_PP), oc(O_PP + 1), oc(O_PP + 2));
-        let (xp0s, xp1s, u0s, u1s) = (oc(O_XP), oc(O_XP + 1), oc(O_U), oc(O_U + 1));
-        let (ea, eb) = (&ea[..len], &eb[..len]);
-        let (xa, xb, ua, ub) = (
-            &mut xa[..len],
-            &mut xb[..len],
-            &mut ua[..len],
-            &mut ub[..len],
-        );
-        for i in 0..len {
-            let (pp00, pp01, pp11) = (pp00s[i], pp01s[i], pp11s[i]);
-            // chol(P⁺) = [[√p00, 0], [p01/√p00, √(p11 − p01²/p00)]], with p01/p00 and
-            // √p00 side by side (a shorter chain than p01/√p00 after the root).
-            let q = pp01 / pp00;
-            let r00 = pp00.sqrt();
-            let piv1 = pp11 - pp01 * q;
-            let r10 = q * r00;
-            let r11 = piv1.sqrt();
-            let p_pd = pivot_ok(pp00) & pivot_ok(piv1);
-            let xn0 = xp0s[i] + r00 * ea[i];
-            let xn1 = (xp1s[i] + r10 * ea[i]) + r11 * eb[i];
-            let xn_finite = xn0 * 0.0 + xn1 * 0.0 == 0.0;
-            let cd = first_failure(code[i], !p_pd, CODE_NOT_PD);
-            let cd = first_failure(cd, !xn_finite, CODE_NON_FINITE);
-            code[i] = cd;
-            let ok = cd == 0;
-            xa[i] = blend(ok, xn0, xa[i]);
-            xb[i] = blend(ok, xn1, xb[i]);
-            c00[i] = blend(ok, pp00, c00[i]);
-            c01[i] = blend(ok, pp01, c01[i]);
-            c11[i] = blend(ok, pp11, c11[i]);
-            ua[i] = blend(ok, u0s[i], ua[i]);
-            ub[i] = blend(ok, u1s[i], ub[i]);
-        }
-    }
+    any_bad
 }
 
 impl ClosedLoopBlock {
@@ -481,10 +546,9 @@ impl ClosedLoopBlock {
                 u: [&mut ua[r.clone()], &mut ub[r.clone()]],
                 eps: [&ea[r.clone()], &eb[r.clone()]],
             };
-            chunk_2x2(model, pot, &c, k, sc, lanes);
-            // Failures are rare: a scan of the codes, then the bookkeeping.
-            let codes = &sc.code[..r.len()];
-            if codes.iter().any(|&cd| cd != 0) {
+            // Failures are rare: the codes are looked at only when a lane failed.
+            if chunk_2x2(model, pot, &c, k, sc, lanes) {
+                let codes = &sc.code[..r.len()];
                 for (i, &cd) in codes.iter().enumerate() {
                     let path = c0 + i;
                     if cd != 0 && self.live[path] {
