@@ -4,38 +4,103 @@ use crate::LANES;
 use crate::math::{box_muller, ln_finish, ln_reduce, sincos_finish, sincos_reduce, unit_open0};
 use crate::stream::{DOMAIN_PATHS, stream_state, xoshiro_next, xoshiro_words};
 
-/// Paths per inner chunk of [`BlockNormals::fill`] (the size of the sink for an odd
-/// dimension's last sin branch).
+/// Paths per inner chunk: the chunk's intermediate arrays stay in L1.
 const CHUNK: usize = 256;
 
-/// One Box–Muller pair for every path of a chunk in one pass: two xoshiro256++ steps
-/// per generator, `u1`, `u2`, `r = sqrt(-2 ln u1)`, `sincos(2π u2)` and the products
-/// `zc = r cos`, `zs = r sin`, each lane's values in registers from the state words to
-/// the normals (the halves of `ln` and `sincos` composed, which gives the bits of
-/// [`box_muller`]).
+/// Per-chunk intermediate arrays of the Box–Muller pipeline, kept with the block (on
+/// the heap) so that a call to [`BlockNormals::fill`] does not zero ~14 kB of stack.
+#[derive(Clone)]
+struct Scratch {
+    /// `ln` reduction of `u1`: exponent, `f`, `s = f / (2 + f)`.
+    k: [f64; CHUNK],
+    f: [f64; CHUNK],
+    s: [f64; CHUNK],
+    /// `-2 ln u1`.
+    l: [f64; CHUNK],
+    /// `sincos` reduction of `u2`: remainder angle and table index.
+    x: [f64; CHUNK],
+    i: [u64; CHUNK],
+    /// Sink for the sin branch of the last pair when `m` is odd.
+    spare: [f64; CHUNK],
+}
+
+impl std::fmt::Debug for Scratch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Scratch")
+    }
+}
+
+impl Scratch {
+    fn new() -> Self {
+        Self {
+            k: [0.0; CHUNK],
+            f: [0.0; CHUNK],
+            s: [0.0; CHUNK],
+            l: [0.0; CHUNK],
+            x: [0.0; CHUNK],
+            i: [0; CHUNK],
+            spare: [0.0; CHUNK],
+        }
+    }
+}
+
+/// Pass 1 for one chunk: two xoshiro256++ steps per generator (`a`, `b`), then the
+/// reductions `ln_reduce(u1(a))` and `sincos_reduce(b)` into the scratch arrays.
 ///
-/// `s0..s3` are the chunk's state slices, `zc.len()` real paths.
+/// `s0..s3` are the chunk's state slices (length `n`, padding lanes included).
 #[inline(always)]
-fn pass_pair(
+fn pass_draw_reduce(
     s0: &mut [u64],
     s1: &mut [u64],
     s2: &mut [u64],
     s3: &mut [u64],
-    zc: &mut [f64],
-    zs: &mut [f64],
+    sc: &mut Scratch,
 ) {
-    let n = zc.len();
-    let (s0, s1, s2, s3) = (&mut s0[..n], &mut s1[..n], &mut s2[..n], &mut s3[..n]);
-    let zs = &mut zs[..n];
+    let n = s0.len();
+    let (s1, s2, s3) = (&mut s1[..n], &mut s2[..n], &mut s3[..n]);
+    let (k, f, s) = (&mut sc.k[..n], &mut sc.f[..n], &mut sc.s[..n]);
+    let (x, idx) = (&mut sc.x[..n], &mut sc.i[..n]);
     for j in 0..n {
         let mut st = [s0[j], s1[j], s2[j], s3[j]];
         let a = xoshiro_next(&mut st);
         let b = xoshiro_next(&mut st);
         (s0[j], s1[j], s2[j], s3[j]) = (st[0], st[1], st[2], st[3]);
-        let (k, f, s) = ln_reduce(unit_open0(a));
-        let (x, idx) = sincos_reduce(b);
-        let r = (-2.0 * ln_finish(k, f, s)).sqrt();
-        let (sn, cs) = sincos_finish(x, idx);
+        (k[j], f[j], s[j]) = ln_reduce(unit_open0(a));
+        (x[j], idx[j]) = sincos_reduce(b);
+    }
+}
+
+/// Passes 2 and 3 for one chunk: `l = -2 ln u1`, then `r = sqrt(l)`, `sincos` and
+/// the products `zc = r cos`, `zs = r sin` (`zc.len()` real paths; `zs = None`: the
+/// sin branch goes to the scratch's sink).
+///
+/// (One fused pass from the state words to the normals saves ~2 instructions per
+/// pair but is ~15 % slower in wall time: its dependency chain through the division
+/// of `ln_reduce` and the square root is longer than the out-of-order window covers.)
+#[inline(always)]
+fn pass_finish(sc: &mut Scratch, zc: &mut [f64], zs: Option<&mut [f64]>) {
+    let n = zc.len();
+    let Scratch {
+        k,
+        f,
+        s,
+        l,
+        x,
+        i: idx,
+        spare,
+    } = sc;
+    let zs = match zs {
+        Some(zs) => &mut zs[..n],
+        None => &mut spare[..n],
+    };
+    let (k, f, s, l) = (&k[..n], &f[..n], &s[..n], &mut l[..n]);
+    for j in 0..n {
+        l[j] = -2.0 * ln_finish(k[j], f[j], s[j]);
+    }
+    let (x, idx) = (&x[..n], &idx[..n]);
+    for j in 0..n {
+        let r = l[j].sqrt();
+        let (sn, cs) = sincos_finish(x[j], idx[j]);
         zc[j] = r * cs;
         zs[j] = r * sn;
     }
@@ -45,8 +110,8 @@ fn pass_pair(
 ///
 /// Path `first_path + i` is served by xoshiro256++ lane `i % LANES` of group
 /// `i / LANES`, started at [`stream_state`]`(seed, DOMAIN_PATHS, first_path + i)`. The
-/// padding lanes of the last group (if `n_paths` is not a multiple of [`LANES`]) hold
-/// the streams of the following path ids and are never stepped or read; lanes never
+/// padding lanes of the last group (if `n_paths` is not a multiple of [`LANES`]) run
+/// the streams of the following path ids; their output is discarded, and lanes never
 /// interact, so they cannot influence the real paths.
 #[derive(Clone, Debug)]
 pub struct BlockNormals {
@@ -57,9 +122,8 @@ pub struct BlockNormals {
     s1: Vec<[u64; LANES]>,
     s2: Vec<[u64; LANES]>,
     s3: Vec<[u64; LANES]>,
-    /// Sink for the sin branch of the last pair when `m` is odd (contents
-    /// meaningless; kept so that a call does not zero a stack buffer).
-    spare: Box<[f64; CHUNK]>,
+    /// Intermediates of [`fill`](Self::fill) (contents meaningless between calls).
+    scratch: Box<Scratch>,
 }
 
 impl BlockNormals {
@@ -95,7 +159,7 @@ impl BlockNormals {
             s1,
             s2,
             s3,
-            spare: Box::new([0.0; CHUNK]),
+            scratch: Box::new(Scratch::new()),
         }
     }
 
@@ -139,27 +203,29 @@ impl BlockNormals {
         let s1 = self.s1.as_flattened_mut();
         let s2 = self.s2.as_flattened_mut();
         let s3 = self.s3.as_flattened_mut();
+        let sc = &mut *self.scratch;
         let mut p0 = 0;
         while p0 < n {
             let len = CHUNK.min(n - p0);
-            let st = p0..p0 + len;
+            // Padding lanes of the last group are stepped too (their output is never
+            // read), keeping the first pass's trip count a multiple of LANES.
+            let st = p0..p0 + len.next_multiple_of(LANES);
             for j in 0..pairs {
-                let c = 2 * j;
-                let row = &mut out[c * n..];
-                let (zc, zs) = if c + 1 < m {
-                    let (rc, rs) = row.split_at_mut(n);
-                    (&mut rc[st.clone()], &mut rs[st.clone()])
-                } else {
-                    (&mut row[st.clone()], &mut self.spare[..len])
-                };
-                pass_pair(
+                pass_draw_reduce(
                     &mut s0[st.clone()],
                     &mut s1[st.clone()],
                     &mut s2[st.clone()],
                     &mut s3[st.clone()],
-                    zc,
-                    zs,
+                    sc,
                 );
+                let c = 2 * j;
+                let row = &mut out[c * n..];
+                if c + 1 < m {
+                    let (rc, rs) = row.split_at_mut(n);
+                    pass_finish(sc, &mut rc[p0..p0 + len], Some(&mut rs[p0..p0 + len]));
+                } else {
+                    pass_finish(sc, &mut row[p0..p0 + len], None);
+                }
             }
             p0 += len;
         }
