@@ -348,3 +348,32 @@ fn a_closed_pipe_ends_the_command_quietly() {
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     assert!(String::from_utf8_lossy(&o.stdout).lines().count() > 2);
 }
+
+/// Recording `cito.command` with `std::env::args()` (as 8d41cbe did) panics on an
+/// argument that is not UTF-8, a legal file name on Linux. With `args_os` a missing
+/// scenario of such a name is the usual clear error (exit 2), like its twin, a
+/// missing UTF-8 name.
+#[test]
+fn a_file_name_that_is_not_utf8_is_an_error_not_a_panic() {
+    use std::os::unix::ffi::OsStrExt;
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("m.parquet");
+    let bad = std::ffi::OsStr::from_bytes(b"/nonexistent/sc\xffenario.toml");
+    let o = Command::new(env!("CARGO_BIN_EXE_cito"))
+        .arg("moments")
+        .arg(bad)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(!e.contains("panicked"), "{e}");
+    let o = cito(&[
+        "moments",
+        "/nonexistent/scenario.toml",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}

@@ -79,7 +79,10 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     NO_CLOBBER.store(cli.no_clobber, Ordering::Relaxed);
     progress::set_quiet(cli.quiet);
-    let _ = COMMAND.set(recorded_command(std::env::args()));
+    // `args_os`: a path that is not UTF-8 is recorded lossily, never a panic.
+    let _ = COMMAND.set(recorded_command(
+        std::env::args_os().map(|a| a.to_string_lossy().into_owned()),
+    ));
     // An interrupted command leaves no temporary file and the old outputs intact.
     let _ = ctrlc::set_handler(|| {
         cito_io::remove_temporary_files();
