@@ -2,6 +2,11 @@
 //! second (`Throughput::Elements(paths × steps)`), on the ambient thread pool (all
 //! cores). `cito bench` prints the same figures for 1 and 2 threads at N = 1e5,
 //! K = 1000; these benches use a smaller N so that criterion can take many samples.
+//!
+//! Each case is followed by its expression twin (`data/scenarios/expr/`, the same
+//! model written in the scenario file): `free/expr/paper-free` against
+//! `free/paper-free` is the cost of evaluating a user's expressions instead of the
+//! built-in Rust.
 
 use cito::engine::{RunConfig, Silent};
 use cito::model::{LoadOptions, Model, ModelVisitor, Scenario};
@@ -33,6 +38,7 @@ fn scenario(name: &str) -> Scenario {
         &LoadOptions {
             steps: Some(STEPS),
             observations: None,
+            ..Default::default()
         },
     )
     .unwrap()
@@ -44,8 +50,11 @@ fn samplers(c: &mut Criterion) {
     group.sample_size(10);
     for (sampler, file) in [
         (FREE, "paper-free.toml"),
+        (FREE, "expr/paper-free.toml"),
         (WEIGHTED, "paper-quadratic-target.toml"),
+        (WEIGHTED, "expr/paper-quadratic-target.toml"),
         (CLOSED_LOOP, "paper-quadratic-target.toml"),
+        (CLOSED_LOOP, "expr/paper-quadratic-target.toml"),
     ] {
         let s = scenario(file);
         let name = format!("{}/{}", sampler.name, file.trim_end_matches(".toml"));

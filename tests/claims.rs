@@ -735,6 +735,7 @@ fn suite_cases(
                 &LoadOptions {
                     steps: steps.or(c.steps),
                     observations: None,
+                    ..Default::default()
                 },
             )
             .unwrap();

@@ -383,6 +383,7 @@ fn double_well(steps: usize) -> Scenario {
         &LoadOptions {
             steps: Some(steps),
             observations: None,
+            ..Default::default()
         },
     )
     .unwrap()

@@ -34,6 +34,7 @@ fn perturbed(name: &str, steps: usize, from: &str, to: &str) -> Scenario {
         &cito::model::LoadOptions {
             steps: Some(steps),
             observations: None,
+            ..Default::default()
         },
     )
     .unwrap()

@@ -21,6 +21,7 @@ pub fn load(name: &str, steps: Option<usize>) -> cito::model::Scenario {
         &cito::model::LoadOptions {
             steps,
             observations: Some(&reader),
+            ..Default::default()
         },
     )
     .unwrap()

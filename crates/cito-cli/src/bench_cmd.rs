@@ -1,11 +1,14 @@
 //! `cito bench`: path-steps per second of each sampler on the paper's 2-D scenarios,
 //! with 1 and 2 threads (or the given list). The scenarios are compiled in, so the
-//! command runs from any directory.
+//! command runs from any directory; `--scenario FILE` (repeatable) benchmarks the
+//! given files instead, with every sampler they support (or `--sampler`).
 //!
-//! Shared machines drift in speed, so the thread counts are run in turn (1, 2, 1, 2, …,
-//! after one warm-up run of each): a figure is the median of its `--repeats` runs, and
-//! the scaling the median of the ratios taken round by round, which holds when the
-//! machine's speed changes between rounds.
+//! Shared machines drift in speed, so every case and thread count is run in turn
+//! (A1, A2, B1, B2, A1, A2, …, after one warm-up run of each): a figure is the median of
+//! its `--repeats` runs, the scaling the median of the ratios to the first thread
+//! count taken round by round, and "vs first" the median of the round-by-round ratios
+//! to the first case of the same sampler at the same thread count, which hold when
+//! the machine's speed changes between rounds.
 
 use anyhow::Result;
 use cito_engine::RunConfig;
@@ -37,6 +40,10 @@ pub(crate) struct BenchArgs {
     /// Only this sampler.
     #[arg(long, value_parser = cito_engine::registry::parse)]
     sampler: Option<&'static SamplerInfo>,
+    /// Benchmark this scenario file instead of the built-in cases (repeatable; each
+    /// with every sampler it supports, or only `--sampler`).
+    #[arg(long)]
+    scenario: Vec<std::path::PathBuf>,
 }
 
 const CASES: [(&SamplerInfo, &str, &str); 3] = [
@@ -68,65 +75,94 @@ pub(crate) fn run(args: &BenchArgs) -> Result<ExitCode> {
         "cito bench: N = {} paths, K = {} steps, block {}, median of {} rounds (thread counts in turn; scaling: median ratio to the first)",
         args.paths, args.steps, args.block, args.repeats
     );
-    println!(
-        "{:<12} {:<24} {:>7} {:>10} {:>16} {:>8}",
-        "sampler", "scenario", "threads", "wall s", "path-steps/s", "scaling"
-    );
-    let selected: Vec<_> = CASES
-        .iter()
-        .filter(|(sampler, _, _)| args.sampler.is_none_or(|s| s == *sampler))
-        .collect();
-    let runs = (selected.len() * args.threads.len()) as u64 * (args.repeats as u64 + 1);
+    let mut cases: Vec<(&SamplerInfo, String, Scenario)> = Vec::new();
+    if args.scenario.is_empty() {
+        for &(sampler, name, text) in &CASES {
+            if args.sampler.is_some_and(|s| s != sampler) {
+                continue;
+            }
+            let path = Path::new("data/scenarios").join(format!("{name}.toml"));
+            let scenario = Scenario::from_toml(
+                text,
+                &path,
+                &LoadOptions {
+                    steps: Some(args.steps),
+                    ..Default::default()
+                },
+            )?;
+            cases.push((sampler, name.to_string(), scenario));
+        }
+    } else {
+        for file in &args.scenario {
+            let scenario = crate::load_scenario(file, Some(args.steps))?;
+            let samplers: Vec<&SamplerInfo> = match args.sampler {
+                Some(s) => vec![s],
+                None => [FREE, WEIGHTED, CLOSED_LOOP]
+                    .into_iter()
+                    .filter(|s| scenario.has_potential() || *s == FREE)
+                    .collect(),
+            };
+            for sampler in samplers {
+                cases.push((sampler, file.display().to_string(), scenario.clone()));
+            }
+        }
+    }
+    let runs = (cases.len() * args.threads.len()) as u64 * (args.repeats as u64 + 1);
     let bar = crate::progress::Bar::new(
         runs.saturating_mul(args.paths)
             .saturating_mul(args.steps as u64),
         "cito bench",
     );
-    for &&(sampler, name, text) in &selected {
-        let path = Path::new("data/scenarios").join(format!("{name}.toml"));
-        let scenario = Scenario::from_toml(
-            text,
-            &path,
-            &LoadOptions {
-                steps: Some(args.steps),
-                observations: None,
-            },
-        )?;
-        let mut cfg = RunConfig::new(sampler, args.paths, 1);
-        cfg.block = args.block;
-        let run_once = |threads: usize| -> Result<f64> {
+    let run_once =
+        |scenario: &Scenario, sampler: &'static SamplerInfo, threads: usize| -> Result<f64> {
+            let mut cfg = RunConfig::new(sampler, args.paths, 1);
+            cfg.block = args.block;
             let start = Instant::now();
-            crate::run_cmd::run_ensemble(&scenario, &cfg, Some(threads), &bar)?;
+            crate::run_cmd::run_ensemble(scenario, &cfg, Some(threads), &bar)?;
             Ok(start.elapsed().as_secs_f64())
         };
+    for (sampler, _, scenario) in &cases {
         for &threads in &args.threads {
-            run_once(threads)?; // warm-up, not counted
+            run_once(scenario, sampler, threads)?; // warm-up, not counted
         }
-        // walls[t][r]: thread count `t`, round `r`.
-        let mut walls = vec![Vec::with_capacity(args.repeats); args.threads.len()];
-        for _ in 0..args.repeats {
+    }
+    // walls[c][t][r]: case `c`, thread count `t`, round `r`.
+    let mut walls = vec![vec![Vec::with_capacity(args.repeats); args.threads.len()]; cases.len()];
+    for _ in 0..args.repeats {
+        for (c, (sampler, _, scenario)) in cases.iter().enumerate() {
             for (t, &threads) in args.threads.iter().enumerate() {
-                walls[t].push(run_once(threads)?);
+                walls[c][t].push(run_once(scenario, sampler, threads)?);
             }
-        }
-        for (t, &threads) in args.threads.iter().enumerate() {
-            let wall = median(walls[t].clone());
-            let rate = args.paths as f64 * args.steps as f64 / wall;
-            let ratios = walls[0].iter().zip(&walls[t]).map(|(b, w)| b / w).collect();
-            bar.suspend(|| {
-                println!(
-                    "{:<12} {:<24} {:>7} {:>10.3} {:>16.3e} {:>7.2}x",
-                    sampler.name,
-                    name,
-                    threads,
-                    wall,
-                    rate,
-                    median(ratios)
-                );
-            });
         }
     }
     bar.finish();
+    println!(
+        "{:<12} {:<40} {:>7} {:>10} {:>16} {:>8} {:>9}",
+        "sampler", "scenario", "threads", "wall s", "path-steps/s", "scaling", "vs first"
+    );
+    for (c, (sampler, name, _)) in cases.iter().enumerate() {
+        // The first case of the same sampler is the reference of "vs first".
+        let first = cases
+            .iter()
+            .position(|(s, _, _)| s == sampler)
+            .expect("the case itself");
+        for (t, &threads) in args.threads.iter().enumerate() {
+            let wall = median(walls[c][t].clone());
+            let rate = args.paths as f64 * args.steps as f64 / wall;
+            let ratio =
+                |a: &[f64], b: &[f64]| median(a.iter().zip(b).map(|(a, b)| a / b).collect());
+            println!(
+                "{:<12} {:<40} {:>7} {:>10.3} {:>16.3e} {:>7.2}x {:>8.3}x",
+                sampler.name,
+                name,
+                threads,
+                wall,
+                rate,
+                ratio(&walls[c][0], &walls[c][t]),
+                ratio(&walls[first][t], &walls[c][t]),
+            );
+        }
+    }
     Ok(ExitCode::SUCCESS)
 }
 

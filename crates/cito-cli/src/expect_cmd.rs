@@ -25,7 +25,7 @@ pub(crate) struct ExpectArgs {
     /// Scenario file (TOML).
     scenario: PathBuf,
     /// The terminal function C_N: const | const:c | NAME | NAME*NAME… |
-    /// box:lo..hi,… | call:NAME:K | put:NAME:K | exp:a1,a2,… (see the README).
+    /// box:lo..hi,… | call:NAME:K | put:NAME:K | exp:a1,a2,… | expr:EXPRESSION (see the README).
     #[arg(long)]
     terminal: String,
     /// Free paths per start point N.
@@ -232,7 +232,7 @@ pub(crate) fn run(args: &ExpectArgs) -> Result<ExitCode> {
     }
     let scenario = crate::load_scenario(&args.scenario, args.engine.steps)?;
     let names = &scenario.spec.state_names;
-    let terminal = Terminal::parse(&args.terminal, names)?;
+    let terminal = Terminal::parse_in(&args.terminal, names, &scenario.parameters)?;
     let mut cfg = ExpectConfig::new(args.paths, args.seed);
     cfg.block = args.engine.block;
     if args.identity {

@@ -189,6 +189,7 @@ pub(crate) fn run(args: &FiguresArgs) -> Result<ExitCode> {
             &LoadOptions {
                 steps: args.steps,
                 observations: None,
+                ..Default::default()
             },
         )?;
         jobs.push((job, file, scenario));

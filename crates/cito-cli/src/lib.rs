@@ -41,6 +41,33 @@ struct Cli {
     /// No progress bar, no summary or timing line on stderr (warnings still print).
     #[arg(long, global = true)]
     quiet: bool,
+    /// Override a scenario parameter (`[parameters]`): `--set name=value`,
+    /// repeatable; recorded in the output metadata (`cito.parameters`).
+    #[arg(long = "set", global = true, value_name = "NAME=VALUE", value_parser = parse_parameter)]
+    set: Vec<(String, f64)>,
+}
+
+/// `--set`, read by [`load_scenario`] and [`parameter_overrides`].
+static PARAMETERS: OnceLock<Vec<(String, f64)>> = OnceLock::new();
+
+/// The `--set` overrides of this command.
+pub(crate) fn parameter_overrides() -> Vec<(String, f64)> {
+    PARAMETERS.get().cloned().unwrap_or_default()
+}
+
+/// `NAME=VALUE` of `--set`.
+fn parse_parameter(s: &str) -> std::result::Result<(String, f64), String> {
+    let (name, value) = s
+        .split_once('=')
+        .ok_or_else(|| format!("`{s}`: expected NAME=VALUE, e.g. --set mu=0.5"))?;
+    let v: f64 = value
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}`: `{value}` is not a number"))?;
+    if !v.is_finite() {
+        return Err(format!("`{s}`: the value must be finite"));
+    }
+    Ok((name.trim().to_string(), v))
 }
 
 /// `--no-clobber`, read by [`check_output_path`].
@@ -79,6 +106,7 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     NO_CLOBBER.store(cli.no_clobber, Ordering::Relaxed);
     progress::set_quiet(cli.quiet);
+    let _ = PARAMETERS.set(cli.set.clone());
     // `args_os`: a path that is not UTF-8 is recorded lossily, never a panic.
     let _ = COMMAND.set(recorded_command(
         std::env::args_os().map(|a| a.to_string_lossy().into_owned()),
@@ -151,7 +179,8 @@ fn read_table(path: &Path, names: &[&str]) -> std::result::Result<Vec<Vec<f64>>,
     cito_io::read_numeric_columns(path, names).map_err(|e| e.to_string())
 }
 
-/// Loads a scenario with its observations, `steps` overriding `time.steps`.
+/// Loads a scenario with its observations, `steps` overriding `time.steps` and the
+/// `--set` parameters applied.
 pub(crate) fn load_scenario(path: &Path, steps: Option<usize>) -> Result<Scenario> {
     let reader = read_table;
     Ok(Scenario::load(
@@ -159,6 +188,7 @@ pub(crate) fn load_scenario(path: &Path, steps: Option<usize>) -> Result<Scenari
         &LoadOptions {
             steps,
             observations: Some(&reader),
+            parameters: parameter_overrides(),
         },
     )?)
 }
@@ -268,6 +298,14 @@ pub(crate) fn base_metadata(kind: &str, scenario: &Scenario) -> Vec<(String, Str
                 .collect();
             m.push((meta::OBSERVATIONS_SHA256.into(), hex));
         }
+    }
+    if !scenario.parameters.is_empty() {
+        let list: Vec<String> = scenario
+            .parameters
+            .iter()
+            .map(|(n, v)| format!("{n}={}", meta::number(*v)))
+            .collect();
+        m.push((meta::PARAMETERS.into(), list.join(",")));
     }
     m
 }

@@ -43,6 +43,7 @@ pub(crate) fn run(args: &ObserveArgs) -> Result<ExitCode> {
         &cito_model::LoadOptions {
             steps: args.steps,
             observations: None,
+            parameters: crate::parameter_overrides(),
         },
     )?;
     let table = generate(&scenario, args.seed)?;
@@ -60,6 +61,14 @@ pub(crate) fn generate(scenario: &Scenario, seed: u64) -> Result<Table> {
             scenario.potential_kind()
         );
     };
+    if let Some(BuiltinPotential::Expression(_)) = &scenario.potential {
+        bail!(
+            "{}: `cito observe` simulates the measurement h(x) of a potential of kind \
+             `observation`; an expression potential states only its residual l = y - h(x), \
+             so generate its observation table with a built-in twin",
+            scenario.path.display()
+        );
+    }
     let spec = &scenario.spec;
     let (m, dt, steps) = (spec.dim(), spec.dt, spec.steps);
     let w = scenario
@@ -94,12 +103,14 @@ pub(crate) fn generate(scenario: &Scenario, seed: u64) -> Result<Table> {
         match &scenario.drift {
             cito_model::BuiltinDrift::LimitCycle(d) => d.eval(t, &x, &mut f),
             cito_model::BuiltinDrift::Affine(d) => d.eval(t, &x, &mut f),
+            cito_model::BuiltinDrift::Expression(d) => d.eval(t, &x, &mut f),
         }
         truth_noise.fill(m, &mut eps);
         for c in 0..m {
             x[c] += f[c] * dt;
         }
-        add_scaled_lower_product(&spec.q_chol, &eps, dt.sqrt(), &mut x);
+        // L(t_k): the constant factor unless the model has a diffusion schedule.
+        add_scaled_lower_product(&spec.diffusion_chol_at(k), &eps, dt.sqrt(), &mut x);
         if let Some(c) = x.iter().position(|v| !v.is_finite()) {
             bail!(
                 "the hidden path turned non-finite at step {} (coordinate {})",

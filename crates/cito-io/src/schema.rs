@@ -317,6 +317,10 @@ pub mod meta {
     pub const OBSERVATIONS_FILE: &str = "cito.observations_file";
     /// The SHA-256 of that file's bytes (hex).
     pub const OBSERVATIONS_SHA256: &str = "cito.observations_sha256";
+    /// The values of the scenario's `[parameters]` after `--set`, `name=value`
+    /// comma-separated in name order (values as [`number`]); absent when the
+    /// scenario has none.
+    pub const PARAMETERS: &str = "cito.parameters";
 
     /// A readable, exact decimal of `x` for a metadata value: plain (`0.05`,
     /// `123456`) for 0 and for 1e-4 ≤ |x| < 1e15, else Rust's shortest round-trip
@@ -386,6 +390,7 @@ pub mod moments {
         super::meta::STEPS,
         super::meta::OBSERVATIONS_FILE,
         super::meta::OBSERVATIONS_SHA256,
+        super::meta::PARAMETERS,
         COUNTER_TERM,
         super::meta::CLOSED_LOOP_START,
     ];
@@ -524,6 +529,7 @@ pub mod ensemble {
         super::meta::STEPS,
         super::meta::OBSERVATIONS_FILE,
         super::meta::OBSERVATIONS_SHA256,
+        super::meta::PARAMETERS,
         super::meta::SAMPLER,
         super::meta::SEED,
         super::meta::PATHS,
@@ -667,6 +673,7 @@ pub mod paths {
         super::meta::STEPS,
         super::meta::OBSERVATIONS_FILE,
         super::meta::OBSERVATIONS_SHA256,
+        super::meta::PARAMETERS,
         super::meta::SAMPLER,
         super::meta::SEED,
         super::meta::PATHS,
@@ -766,6 +773,7 @@ pub mod expectation {
         super::meta::STEPS,
         super::meta::OBSERVATIONS_FILE,
         super::meta::OBSERVATIONS_SHA256,
+        super::meta::PARAMETERS,
         TERMINAL,
         super::meta::SEED,
         super::meta::PATHS,
@@ -912,6 +920,7 @@ pub mod validation {
         super::meta::STEPS,
         super::meta::OBSERVATIONS_FILE,
         super::meta::OBSERVATIONS_SHA256,
+        super::meta::PARAMETERS,
         SUITE_NAME,
         SUITE,
         ALPHA,
@@ -1025,6 +1034,7 @@ pub mod calibration {
         super::meta::STEPS,
         super::meta::OBSERVATIONS_FILE,
         super::meta::OBSERVATIONS_SHA256,
+        super::meta::PARAMETERS,
         super::validation::SUITE_NAME,
         super::validation::SUITE,
         super::validation::ALPHA,

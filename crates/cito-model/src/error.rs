@@ -74,6 +74,19 @@ pub enum ModelError {
         /// The refused pivot.
         pivot: NonPositivePivot,
     },
+    /// A time-dependent diffusion covariance `Q(t)` fails a check at one step
+    /// ([`ModelSpec::check_diffusion_schedule`](crate::ModelSpec::check_diffusion_schedule)).
+    #[error("the diffusion covariance at step {step} (t = {t}): {reason}")]
+    DiffusionAtStep {
+        /// The matrix (`q`, as in `reason`).
+        param: String,
+        /// The step `k` whose `Q(t_k)` fails.
+        step: usize,
+        /// Its time `t_k`.
+        t: f64,
+        /// The failed check (about the matrix `q`).
+        reason: Box<ModelError>,
+    },
 }
 
 /// Relative asymmetry above which a matrix is refused (as the scenario loader does).

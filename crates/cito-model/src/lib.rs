@@ -27,6 +27,7 @@
 pub mod dense;
 pub mod drift;
 pub mod error;
+pub mod expression;
 pub mod potential;
 pub mod scenario;
 pub mod terminal;
@@ -37,4 +38,5 @@ pub use scenario::{
     BuiltinDrift, BuiltinPotential, LoadOptions, MAX_STEPS, ModelVisitor, Scenario, ScenarioError,
     TableReader,
 };
+pub use traits::DiffusionSchedule;
 pub use traits::{At, Drift, ItoModel, Model, ModelSpec, NoPotential, Potential};

@@ -32,7 +32,6 @@ use crate::error::{
 use crate::traits::{
     At, LinearizationMut, LinearizationShape, Potential, linearize_block_per_point,
 };
-use std::f64::consts::PI;
 
 /// A target `d(t)` for the quadratic and double-well potentials.
 #[derive(Debug, Clone, PartialEq)]
@@ -99,19 +98,19 @@ impl Target {
 
 /// `½ lᵀ W l` and its derivatives, shared by the quadratic potentials (`W = Σ_ν⁻¹`).
 #[derive(Debug, Clone, PartialEq)]
-struct QuadraticForm {
-    n: usize,
-    w: Vec<f64>,
+pub(crate) struct QuadraticForm {
+    pub(crate) n: usize,
+    pub(crate) w: Vec<f64>,
 }
 
 impl QuadraticForm {
     /// `W` (`n × n`) checked symmetric positive definite (eq:05-17-01).
-    fn new(n: usize, w: Vec<f64>) -> Result<Self, ModelError> {
+    pub(crate) fn new(n: usize, w: Vec<f64>) -> Result<Self, ModelError> {
         check_spd("w", &w, n)?;
         Ok(QuadraticForm { n, w })
     }
 
-    fn value(&self, l: &[f64]) -> f64 {
+    pub(crate) fn value(&self, l: &[f64]) -> f64 {
         let n = self.n;
         let mut s = 0.0;
         for i in 0..n {
@@ -124,7 +123,7 @@ impl QuadraticForm {
         0.5 * s
     }
 
-    fn gradient(&self, l: &[f64], out: &mut [f64]) {
+    pub(crate) fn gradient(&self, l: &[f64], out: &mut [f64]) {
         let n = self.n;
         for i in 0..n {
             out[i] = (0..n).map(|j| self.w[i * n + j] * l[j]).sum();
@@ -134,7 +133,7 @@ impl QuadraticForm {
     /// `g = W l`, `v = ½ lᵀ g` and the constant `w = W` for `np` points whose
     /// residuals are already in `out.l` (structure of arrays), in the order of
     /// operations of [`value`](Self::value) and [`gradient`](Self::gradient).
-    fn finish_block(&self, np: usize, out: &mut LinearizationMut<'_>) {
+    pub(crate) fn finish_block(&self, np: usize, out: &mut LinearizationMut<'_>) {
         let r = self.n;
         if r == 2 {
             return self.finish_block_2d(np, out);
@@ -789,16 +788,8 @@ impl<H: Measurement> Potential for Observation<H> {
     }
 }
 
-/// `a` wrapped into `(−π, π]`.
-pub fn wrap_angle(a: f64) -> f64 {
-    let mut r = a % (2.0 * PI);
-    if r > PI {
-        r -= 2.0 * PI;
-    } else if r <= -PI {
-        r += 2.0 * PI;
-    }
-    r
-}
+/// `a` wrapped into `(−π, π]` (the function `wrap` of scenario expressions too).
+pub use cito_expr::wrap_angle;
 
 fn identity_into(n: usize, out: &mut [f64]) {
     out.fill(0.0);

@@ -10,6 +10,7 @@
 //! | `call:x1:K` | `max(x₁ − K, 0)` | no |
 //! | `put:x1:K` | `max(K − x₁, 0)` | no |
 //! | `exp:a1,a2,…` | `exp(aᵀx)`, one coefficient per coordinate | yes |
+//! | `expr:EXPRESSION` | any expression of the state names and the scenario's parameters (the grammar of scenario expressions, e.g. `expr:x1^2 + sin(x2)`) | no |
 //!
 //! A Gaussian-exponential terminal is `(xᵀΠx + ψᵀx + φ) · exp(−½ xᵀHx + hᵀx + c)`
 //! ([`GaussianForm`]): the backward recursion of `cito-moments` keeps that form in
@@ -63,6 +64,17 @@ pub enum Terminal {
     },
     /// `exp(aᵀx)`.
     Exp(Vec<f64>),
+    /// An expression of the state names (and the scenario's parameters):
+    /// `expr:x1^2 + sin(x2)`.
+    Expression(Box<TerminalExpression>),
+}
+
+/// The compiled expression of [`Terminal::Expression`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct TerminalExpression {
+    /// The expression as written.
+    pub source: String,
+    program: cito_expr::Program,
 }
 
 /// `(xᵀΠx + ψᵀx + φ) · exp(−½ xᵀHx + hᵀx + c)`, matrices `m × m` row-major and
@@ -176,7 +188,32 @@ fn per_coordinate<'a>(
 impl Terminal {
     /// Parses a spec (see the module table) against the state names.
     pub fn parse(spec: &str, names: &[String]) -> Result<Terminal, TerminalError> {
+        Terminal::parse_in(spec, names, &[])
+    }
+
+    /// [`parse`](Self::parse) with the scenario's parameters, which an `expr:` spec may
+    /// use by name.
+    pub fn parse_in(
+        spec: &str,
+        names: &[String],
+        parameters: &[(String, f64)],
+    ) -> Result<Terminal, TerminalError> {
         let s = spec.trim();
+        if let Some(body) = s.strip_prefix("expr:") {
+            let mut scope = cito_expr::Scope::new();
+            for (i, n) in names.iter().enumerate() {
+                scope.define(n.clone(), cito_expr::Expr::Var(cito_expr::Var::Path(i)));
+            }
+            for (n, v) in parameters {
+                scope.define(n.clone(), cito_expr::Expr::num(*v));
+            }
+            let e = cito_expr::parse(body, &scope)
+                .map_err(|e| err(spec, format!("{e} (of the expression after `expr:`)")))?;
+            return Ok(Terminal::Expression(Box::new(TerminalExpression {
+                source: body.to_string(),
+                program: cito_expr::Program::compile(&[e], names.len(), 0),
+            })));
+        }
         if s.is_empty() {
             return Err(err(
                 spec,
@@ -275,6 +312,11 @@ impl Terminal {
             Terminal::Call { coord, strike } => (x[*coord] - strike).max(0.0),
             Terminal::Put { coord, strike } => (strike - x[*coord]).max(0.0),
             Terminal::Exp(a) => a.iter().zip(x).map(|(a, x)| a * x).sum::<f64>().exp(),
+            Terminal::Expression(e) => {
+                let mut out = [0.0];
+                e.program.eval(x, &[], &mut out);
+                out[0]
+            }
         }
     }
 
@@ -330,7 +372,10 @@ impl Terminal {
                 _ => return None,
             },
             Terminal::Exp(a) => f.lin.copy_from_slice(a),
-            Terminal::Box { .. } | Terminal::Call { .. } | Terminal::Put { .. } => return None,
+            Terminal::Box { .. }
+            | Terminal::Call { .. }
+            | Terminal::Put { .. }
+            | Terminal::Expression(_) => return None,
         }
         Some(f)
     }

@@ -31,6 +31,9 @@
 //! Their default implementations loop over paths; built-ins override them where a
 //! vectorised loop is measurably faster.
 
+use std::borrow::Cow;
+use std::sync::Arc;
+
 use crate::error::{
     ModelError, check_all_finite, check_dim, check_finite, check_len, check_positive, check_spd,
 };
@@ -424,6 +427,75 @@ impl Potential for NoPotential {
     }
 }
 
+/// A diffusion covariance that depends on time: `Q(t)`, `m × m` row-major.
+///
+/// The step `k → k + 1` of the process uses `Q(t_k)` (see
+/// [`ModelSpec::diffusion_at`]); samplers and moment equations evaluate it once per
+/// step, never per path.
+///
+/// Two schedules compare equal when their labels are equal (a closure cannot be
+/// compared), and `Debug` prints the label: the label must identify the schedule,
+/// e.g. be its source text.
+///
+/// ```
+/// use cito_model::DiffusionSchedule;
+/// let s = DiffusionSchedule::new("(1 + t) I", |t, out: &mut [f64]| {
+///     out.copy_from_slice(&[1.0 + t, 0.0, 0.0, 1.0 + t]);
+/// });
+/// let mut q = [0.0; 4];
+/// s.eval(2.0, &mut q);
+/// assert_eq!(q, [3.0, 0.0, 0.0, 3.0]);
+/// assert_eq!(format!("{s:?}"), "DiffusionSchedule(\"(1 + t) I\")");
+/// ```
+#[derive(Clone)]
+pub struct DiffusionSchedule {
+    label: String,
+    eval: Arc<ScheduleFn>,
+}
+
+/// The function of a [`DiffusionSchedule`]: `(t, out)` ↦ `out = Q(t)`.
+type ScheduleFn = dyn Fn(f64, &mut [f64]) + Send + Sync;
+
+impl DiffusionSchedule {
+    /// A schedule named `label` with `eval(t, out)` writing `Q(t)` into `out`
+    /// (`m × m` row-major). The label must identify the schedule (it is what
+    /// equality compares).
+    pub fn new(
+        label: impl Into<String>,
+        eval: impl Fn(f64, &mut [f64]) + Send + Sync + 'static,
+    ) -> Self {
+        DiffusionSchedule {
+            label: label.into(),
+            eval: Arc::new(eval),
+        }
+    }
+
+    /// The label that identifies the schedule.
+    pub fn label(&self) -> &str {
+        &self.label
+    }
+
+    /// `out = Q(t)`.
+    pub fn eval(&self, t: f64, out: &mut [f64]) {
+        (self.eval)(t, out)
+    }
+}
+
+impl std::fmt::Debug for DiffusionSchedule {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_tuple("DiffusionSchedule")
+            .field(&self.label)
+            .finish()
+    }
+}
+
+impl PartialEq for DiffusionSchedule {
+    /// Equal labels: the label identifies the schedule.
+    fn eq(&self, other: &Self) -> bool {
+        self.label == other.label
+    }
+}
+
 /// The fixed data of a model: names, time grid, initial moments, diffusion and the
 /// control matrices. Constructed validated by the scenario loader (or by hand with
 /// [`ModelSpec::new`]).
@@ -443,10 +515,15 @@ pub struct ModelSpec {
     pub mean0: Vec<f64>,
     /// Initial covariance `P_0`, `m × m`.
     pub cov0: Vec<f64>,
-    /// Diffusion covariance per unit time `Q`, `m × m`.
+    /// Diffusion covariance per unit time `Q`, `m × m` (with a
+    /// [`diffusion_schedule`](Self::diffusion_schedule), `Q(t_0)`).
     pub q: Vec<f64>,
-    /// Lower Cholesky factor `L` of `Q`.
+    /// Lower Cholesky factor `L` of `Q` (with a schedule, of `Q(t_0)`).
     pub q_chol: Vec<f64>,
+    /// A time-dependent `Q(t)`; `None` means the constant [`q`](Self::q) at every
+    /// time. Read it through [`diffusion_at`](Self::diffusion_at) and
+    /// [`diffusion_chol_at`](Self::diffusion_chol_at).
+    pub diffusion_schedule: Option<DiffusionSchedule>,
     /// Control matrix `B`, `m × p`.
     pub b: Vec<f64>,
     /// Control weight `R`, `p × p`.
@@ -493,6 +570,7 @@ impl ModelSpec {
             cov0,
             q,
             q_chol,
+            diffusion_schedule: None,
             b: crate::dense::identity(m),
             r: crate::dense::identity(m),
         })
@@ -519,6 +597,65 @@ impl ModelSpec {
             step: k,
             t: self.time(k),
         }
+    }
+
+    /// `Q(t_k)`, the diffusion covariance of the step `k → k + 1`: the constant
+    /// [`q`](Self::q) (borrowed) without a schedule.
+    pub fn diffusion_at(&self, k: usize) -> Cow<'_, [f64]> {
+        match &self.diffusion_schedule {
+            None => Cow::Borrowed(&self.q),
+            Some(s) => {
+                let m = self.dim();
+                let mut out = vec![0.0; m * m];
+                s.eval(self.time(k), &mut out);
+                Cow::Owned(out)
+            }
+        }
+    }
+
+    /// The lower Cholesky factor of `Q(t_k)`: the constant
+    /// [`q_chol`](Self::q_chol) (borrowed) without a schedule. Where `Q(t_k)` has no
+    /// factor, a factor of NaNs ([`check_diffusion_schedule`](Self::check_diffusion_schedule)
+    /// refuses such a schedule up front).
+    pub fn diffusion_chol_at(&self, k: usize) -> Cow<'_, [f64]> {
+        if self.diffusion_schedule.is_none() {
+            return Cow::Borrowed(&self.q_chol);
+        }
+        let m = self.dim();
+        let q = self.diffusion_at(k);
+        Cow::Owned(crate::dense::cholesky_lower(&q, m).unwrap_or_else(|| vec![f64::NAN; m * m]))
+    }
+
+    /// Checks `Q(t_k)` for `k = 0 … K`: finite, symmetric and positive definite
+    /// (the checks of [`ModelSpec::new`] for `q`). The error names the first step
+    /// that fails and its time. Without a schedule there is nothing to check.
+    ///
+    /// ```
+    /// use cito_model::{DiffusionSchedule, ModelError, ModelSpec};
+    /// let mut spec = ModelSpec::new(vec!["x".into()], 1.0, 0.0, 10, vec![0.0], vec![1.0], vec![1.0])?;
+    /// spec.diffusion_schedule = Some(DiffusionSchedule::new("1 - t/5", |t, q: &mut [f64]| {
+    ///     q[0] = 1.0 - t / 5.0;
+    /// }));
+    /// let err = spec.check_diffusion_schedule().unwrap_err();
+    /// assert!(matches!(err, ModelError::DiffusionAtStep { step: 5, .. }));
+    /// assert!(err.to_string().starts_with("the diffusion covariance at step 5 (t = 5)"));
+    /// # Ok::<(), ModelError>(())
+    /// ```
+    pub fn check_diffusion_schedule(&self) -> Result<(), ModelError> {
+        if self.diffusion_schedule.is_none() {
+            return Ok(());
+        }
+        let m = self.dim();
+        for k in 0..=self.steps {
+            let q = self.diffusion_at(k);
+            check_spd("q", &q, m).map_err(|e| ModelError::DiffusionAtStep {
+                param: "q".to_string(),
+                step: k,
+                t: self.time(k),
+                reason: Box::new(e),
+            })?;
+        }
+        Ok(())
     }
 }
 

@@ -19,7 +19,8 @@ fn param(e: &ModelError) -> &str {
         | ModelError::NonFinite { param, .. }
         | ModelError::NotPositive { param, .. }
         | ModelError::NotSymmetric { param, .. }
-        | ModelError::NotPositiveDefinite { param, .. } => param,
+        | ModelError::NotPositiveDefinite { param, .. }
+        | ModelError::DiffusionAtStep { param, .. } => param,
     }
 }
 

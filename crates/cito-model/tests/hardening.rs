@@ -75,6 +75,7 @@ fn huge_step_overrides_are_refused_naming_the_flag() {
         let options = LoadOptions {
             steps: Some(steps),
             observations: None,
+            ..Default::default()
         };
         let err = load_with(BASE, &options).unwrap_err();
         assert!(
@@ -85,6 +86,7 @@ fn huge_step_overrides_are_refused_naming_the_flag() {
     let options = LoadOptions {
         steps: Some(MAX_STEPS),
         observations: None,
+        ..Default::default()
     };
     assert_eq!(load_with(BASE, &options).unwrap().spec.steps, MAX_STEPS);
 }

@@ -225,6 +225,7 @@ fn load_ekf(reader: &Fake, steps: usize) -> Result<Scenario, String> {
         &LoadOptions {
             steps: Some(steps),
             observations: Some(reader),
+            ..Default::default()
         },
     )
     .map_err(|e| e.to_string())

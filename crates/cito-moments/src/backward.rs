@@ -218,11 +218,12 @@ pub fn backward_step<M: Model>(
         }
     };
 
-    // J = H + Λ, j = h + λ; M = I + LᵀJL with Σ = Q Δt = L Lᵀ.
+    // J = H + Λ, j = h + λ; M = I + LᵀJL with Σ = Q(t_k) Δt = L Lᵀ.
     let jm = symmetrize(&(&next.hess + &lambda_mat));
     let jv = &col(&next.lin) + &lambda;
     let sdt = dt.sqrt();
-    let l = Mat::from_fn(m, m, |i, j| spec.q_chol[i * m + j] * sdt);
+    let q_chol = spec.diffusion_chol_at(k);
+    let l = Mat::from_fn(m, m, |i, j| q_chol[i * m + j] * sdt);
     let mmat = symmetrize(&(Mat::<f64>::identity(m, m) + l.transpose() * &jm * &l));
     let m_llt = mmat
         .llt(Side::Lower)

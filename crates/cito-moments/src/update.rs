@@ -37,7 +37,8 @@ pub struct Update {
     pub log_z: Option<f64>,
 }
 
-/// Prediction from step `k` to `k + 1` (eq:03-02, 03-03).
+/// Prediction from step `k` to `k + 1` (eq:03-02, 03-03), with the diffusion
+/// covariance `Q(t_k)` ([`ModelSpec::diffusion_at`](cito_model::ModelSpec::diffusion_at)).
 pub fn predict<M: Model>(model: &M, k: usize, prior: &Gaussian) -> Result<Prediction, MomentError> {
     let spec = model.spec();
     let m = spec.dim();
@@ -53,7 +54,7 @@ pub fn predict<M: Model>(model: &M, k: usize, prior: &Gaussian) -> Result<Predic
         m,
         |i, j| if i == j { 1.0 } else { 0.0 } + jac[i * m + j] * dt,
     );
-    let q = mat(m, m, &spec.q);
+    let q = mat(m, m, &spec.diffusion_at(k)); // Q(t_k)
     let cov = symmetrize(&(&transition * &prior.cov * transition.transpose() + &q * dt));
     check_finite(k + 1, "the predicted mean x̂⁻", &mean)?;
     check_finite(k + 1, "the predicted covariance P⁻", entries(&cov))?;

@@ -13,6 +13,7 @@ fn scenario(name: &str, steps: Option<usize>) -> Scenario {
         &LoadOptions {
             steps,
             observations: None,
+            ..Default::default()
         },
     )
     .unwrap()

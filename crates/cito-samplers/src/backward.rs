@@ -20,7 +20,9 @@
 //! thread count (the block size fixes only the merge order, hence the rounding), and
 //! start points are independent of each other.
 
-use crate::em::{euler_maruyama, mark_non_finite, noise_factor, start_states};
+use crate::em::{
+    euler_maruyama, mark_non_finite, noise_factor, refresh_noise_factor, start_states,
+};
 use crate::log_add_exp;
 use cito_model::terminal::Terminal;
 use cito_model::{Model, Potential};
@@ -199,7 +201,7 @@ pub fn expect_block<M: Model>(
         n,
     );
     let (mut x, mut eps) = start_states(spec, &mut normals, start, n);
-    let b = noise_factor(spec);
+    let mut b = noise_factor(spec);
     let mut f = vec![0.0; m * n];
     let mut v = vec![0.0; n];
     let mut log_w = vec![0.0; n];
@@ -207,6 +209,7 @@ pub fn expect_block<M: Model>(
     let mut n_failed = 0;
     for k in 0..spec.steps {
         normals.fill(m, &mut eps);
+        refresh_noise_factor(spec, k, &mut b);
         let finite = euler_maruyama(model.drift(), spec, &b, k, &mut x, &mut f, &eps, n);
         if !finite {
             n_failed += mark_non_finite(&x, m, n, &mut live).0;

@@ -1,5 +1,6 @@
 //! The Euler–Maruyama step (stnc_02) over a structure-of-arrays block, shared by the
-//! free and the weighted samplers: `x ← x + f(t_k, x) Δt + L ε √Δt`.
+//! free and the weighted samplers: `x ← x + f(t_k, x) Δt + L ε √Δt`, with
+//! `L Lᵀ = Q(t_k)` (the constant `Q` unless the model has a diffusion schedule).
 
 use cito_model::{Drift, ModelSpec};
 use cito_paths::BlockNormals;
@@ -30,10 +31,24 @@ pub(crate) fn euler_maruyama<D: Drift>(
     drift.euler_block(spec.time(k), spec.dt, b, eps, x, n, f)
 }
 
-/// `B = L √Δt`, the noise factor of one step.
+/// `B = L √Δt`, the noise factor of one step (with a diffusion schedule, of the
+/// first step, `L Lᵀ = Q(t_0)`: see [`refresh_noise_factor`]).
 pub(crate) fn noise_factor(spec: &ModelSpec) -> Vec<f64> {
     let s = spec.dt.sqrt();
     spec.q_chol.iter().map(|l| l * s).collect()
+}
+
+/// With a diffusion schedule `Q(t)`, sets `b = L(t_k) √Δt`, `L(t_k) L(t_k)ᵀ = Q(t_k)`,
+/// the noise factor of the step `k → k + 1`; without one, leaves `b` (the constant
+/// [`noise_factor`]) alone. Called once per step per block, before the step.
+#[inline]
+pub(crate) fn refresh_noise_factor(spec: &ModelSpec, k: usize, b: &mut [f64]) {
+    if spec.diffusion_schedule.is_some() {
+        let s = spec.dt.sqrt();
+        for (b, l) in b.iter_mut().zip(spec.diffusion_chol_at(k).iter()) {
+            *b = l * s;
+        }
+    }
 }
 
 /// The start of a free or weighted block: its noise streams and `x₀ ~ N(x̂₀, P₀)`, one

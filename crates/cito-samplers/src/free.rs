@@ -5,7 +5,9 @@
 //! the run in strict mode). Its reference is the prediction-only moment equations,
 //! exact when `f` is affine.
 
-use crate::em::{euler_maruyama, initial_block, mark_non_finite, noise_factor};
+use crate::em::{
+    euler_maruyama, initial_block, mark_non_finite, noise_factor, refresh_noise_factor,
+};
 use crate::{BlockRange, BlockReport, FailureKind, Reference, SampleError, Sampler, SamplerInfo};
 use cito_model::Model;
 use cito_paths::BlockNormals;
@@ -62,7 +64,7 @@ pub struct FreeBlock {
     x: Vec<f64>,
     f: Vec<f64>,
     eps: Vec<f64>,
-    /// `L √Δt`.
+    /// `L √Δt` (of step `k` with a diffusion schedule).
     b: Vec<f64>,
     live: Vec<bool>,
     n_failed: u64,
@@ -92,6 +94,7 @@ impl FreeBlock {
     pub fn step<M: Model>(&mut self, model: &M, k: usize, strict: bool) -> Result<(), SampleError> {
         let n = self.range.n;
         self.normals.fill(self.m, &mut self.eps);
+        refresh_noise_factor(model.spec(), k, &mut self.b);
         let finite = euler_maruyama(
             model.drift(),
             model.spec(),

@@ -20,7 +20,7 @@
 //! the prefix sums, and `ln Σ w` of the next step's incoming weights is carried along
 //! rather than recomputed.
 
-use crate::em::{euler_maruyama, initial_block, noise_factor};
+use crate::em::{euler_maruyama, initial_block, noise_factor, refresh_noise_factor};
 use crate::kernels::{exp_nonpos, inclusive_prefix, max_and_dead, reweight_max};
 use crate::{
     BlockRange, BlockReport, Particles, Reference, SampleError, Sampler, SamplerInfo, Weights,
@@ -113,7 +113,7 @@ pub struct WeightedBlock {
     log_sum: f64,
     f: Vec<f64>,
     eps: Vec<f64>,
-    /// `L √Δt`.
+    /// `L √Δt` (of step `k` with a diffusion schedule).
     b: Vec<f64>,
     v: Vec<f64>,
     killed: u64,
@@ -156,6 +156,7 @@ impl WeightedBlock {
         let (m, n) = (self.m, self.range.n);
         self.log_w_in = self.log_sum;
         self.normals.fill(m, &mut self.eps);
+        refresh_noise_factor(spec, k, &mut self.b);
         let finite = euler_maruyama(
             model.drift(),
             spec,

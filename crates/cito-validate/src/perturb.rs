@@ -4,7 +4,7 @@
 //!
 //! | knob | what is scaled by `f` |
 //! |---|---|
-//! | `q` | the diffusion `Q` (its Cholesky factor by `√f`) |
+//! | `q` | the diffusion `Q` (its Cholesky factor by `√f`), or `Q(t)` at every `t` |
 //! | `drift` | the affine `A` (not `b`), or the limit cycle's rate `ε` |
 //! | `target` | the target `d(t)` of a quadratic-target or double-well potential (`d` or `d₀`) |
 //! | `sigma_nu` | `Σ_ν` of a quadratic-target or double-well potential (`Σ_ν⁻¹` by `1/f`) |
@@ -167,6 +167,17 @@ fn scale(s: &mut Scenario, knob: Knob, f: f64) -> Result<(), ValidateError> {
             s.spec.q.iter_mut().for_each(|v| *v *= f);
             s.spec.q_chol = cito_model::dense::cholesky_lower(&s.spec.q, m)
                 .ok_or_else(|| bad("the scaled Q is not positive definite"))?;
+            // A schedule Q(t) is scaled too: f · Q(t) at every t.
+            if let Some(inner) = s.spec.diffusion_schedule.take() {
+                let label = format!("{} × {f}", inner.label());
+                s.spec.diffusion_schedule = Some(cito_model::DiffusionSchedule::new(
+                    label,
+                    move |t, out: &mut [f64]| {
+                        inner.eval(t, out);
+                        out.iter_mut().for_each(|v| *v *= f);
+                    },
+                ));
+            }
         }
         Knob::Drift => {
             s.drift = match &s.drift {
@@ -178,6 +189,12 @@ fn scale(s: &mut Scenario, knob: Knob, f: f64) -> Result<(), ValidateError> {
                     rate: l.rate * f,
                     ..l.clone()
                 }),
+                BuiltinDrift::Expression(_) => {
+                    return Err(bad(
+                        "the drift is an expression; to test a wrong drift, change one of its \
+                         [parameters] with --set instead",
+                    ));
+                }
             }
         }
         Knob::Target | Knob::SigmaNu => {
@@ -227,5 +244,44 @@ mod tests {
         assert!("q=-1".parse::<Perturbation>().is_err());
         assert!("q=abc".parse::<Perturbation>().is_err());
         assert!("".parse::<Perturbation>().is_err());
+    }
+
+    /// `q=f` scales a diffusion schedule too: the label says so and `Q(t)` is `f` times
+    /// the original at every `t`; the constant `q` and its factor are scaled as before.
+    #[test]
+    fn q_scales_a_diffusion_schedule() {
+        let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../../data/scenarios/linear-target.toml");
+        let mut s = Scenario::load(&path, &cito_model::LoadOptions::default()).unwrap();
+        let q_const = s.spec.q.clone();
+        let schedule = move |t: f64, out: &mut [f64]| {
+            for (o, q) in out.iter_mut().zip(&q_const) {
+                *o = q * (1.0 + 0.5 * t.sin());
+            }
+        };
+        s.spec.diffusion_schedule = Some(cito_model::DiffusionSchedule::new(
+            "Q (1 + 0.5 sin t)",
+            schedule.clone(),
+        ));
+        let p: Perturbation = "q=2".parse().unwrap();
+        let w = p.apply(&s).unwrap();
+        let ws = w.spec.diffusion_schedule.as_ref().unwrap();
+        assert_eq!(ws.label(), "Q (1 + 0.5 sin t) × 2");
+        let m = s.spec.dim();
+        for k in [0, 3, 17] {
+            let t = s.spec.time(k);
+            let mut want = vec![0.0; m * m];
+            schedule(t, &mut want);
+            want.iter_mut().for_each(|v| *v *= 2.0);
+            assert_eq!(w.spec.diffusion_at(k).as_ref(), &want[..], "step {k}");
+        }
+        let q2: Vec<f64> = s.spec.q.iter().map(|v| v * 2.0).collect();
+        assert_eq!(w.spec.q, q2);
+        // The original is untouched.
+        assert_eq!(s.spec.diffusion_at(3).as_ref(), {
+            let mut q = vec![0.0; m * m];
+            schedule(s.spec.time(3), &mut q);
+            q
+        });
     }
 }

@@ -5,11 +5,13 @@
 
 use super::LoadOptions;
 use super::Scenario;
+use super::expressions::Parameters;
 use super::fields::{BuildResult, Builder};
 use super::observations::ObservationFile;
-use super::toml_types::{RawDrift, RawMeasurement, RawPotential};
+use super::toml_types::{RawDrift, RawMeasurement, RawObservations, RawPotential};
 use crate::dense::spd_inverse_from_cholesky;
 use crate::drift::{Affine, LimitCycle};
+use crate::expression::{ExprDrift, ExprPotential};
 use crate::potential::{
     DoubleWell, LinearMeasurement, LogBarrier, Measurement, Observation, QuadraticTarget,
     RangeBearing, Ranges,
@@ -24,6 +26,8 @@ pub enum BuiltinDrift {
     LimitCycle(LimitCycle),
     /// `A x + b`.
     Affine(Affine),
+    /// One expression per coordinate (`kind = "expression"`).
+    Expression(Box<ExprDrift>),
 }
 
 /// A built-in potential.
@@ -41,6 +45,8 @@ pub enum BuiltinPotential {
     ObservationRangeBearing(Observation<RangeBearing>),
     /// EKF with ranges to beacons.
     ObservationRanges(Observation<Ranges>),
+    /// A residual of expressions with a quadratic or general `V` (`kind = "expression"`).
+    Expression(Box<ExprPotential>),
 }
 
 /// Something to run on a concrete model type: the way to turn a [`Scenario`] with its
@@ -66,6 +72,7 @@ impl Scenario {
                 | BuiltinPotential::ObservationRangeBearing(_)
                 | BuiltinPotential::ObservationRanges(_),
             ) => "observation",
+            Some(BuiltinPotential::Expression(_)) => "expression",
         }
     }
 
@@ -74,6 +81,9 @@ impl Scenario {
         match &self.drift {
             BuiltinDrift::LimitCycle(d) => visit_potential(&self.spec, d, &self.potential, visitor),
             BuiltinDrift::Affine(d) => visit_potential(&self.spec, d, &self.potential, visitor),
+            BuiltinDrift::Expression(d) => {
+                visit_potential(&self.spec, &**d, &self.potential, visitor)
+            }
         }
     }
 
@@ -137,13 +147,47 @@ fn visit_potential<D: Drift, V: ModelVisitor>(
         Some(BuiltinPotential::ObservationLinear(p)) => with(spec, drift, Some(p), visitor),
         Some(BuiltinPotential::ObservationRangeBearing(p)) => with(spec, drift, Some(p), visitor),
         Some(BuiltinPotential::ObservationRanges(p)) => with(spec, drift, Some(p), visitor),
+        Some(BuiltinPotential::Expression(p)) => with(spec, drift, Some(&**p), visitor),
     }
 }
 
 impl Builder<'_> {
+    /// `potential.observations`, the file resolved against the scenario's directory.
+    fn observation_file(&self, raw: RawObservations) -> ObservationFile {
+        ObservationFile {
+            path: self.file.parent().unwrap_or(Path::new(".")).join(&raw.file),
+            step_column: raw.step_column,
+            columns: raw.columns,
+        }
+    }
+
+    /// The `n` observation columns of `file` by step, when `options` has a reader
+    /// (else none: enough to generate them).
+    fn observations_if_read(
+        &self,
+        file: &ObservationFile,
+        n: usize,
+        steps: usize,
+        options: &LoadOptions<'_>,
+    ) -> BuildResult<Vec<f64>> {
+        match options.observations {
+            Some(reader) => self.observations(reader, file, n, steps),
+            None => Ok(Vec::new()),
+        }
+    }
+
     /// The `[drift]` table, for a state of dimension `m`.
-    pub(super) fn drift(&self, raw: RawDrift, m: usize) -> BuildResult<BuiltinDrift> {
+    pub(super) fn drift(
+        &self,
+        raw: RawDrift,
+        state_names: &[String],
+        params: &Parameters,
+    ) -> BuildResult<BuiltinDrift> {
+        let m = state_names.len();
         Ok(match raw {
+            RawDrift::Expression { f } => {
+                BuiltinDrift::Expression(Box::new(self.expression_drift(f, state_names, params)?))
+            }
             RawDrift::LimitCycle {
                 rate,
                 forcing,
@@ -179,13 +223,57 @@ impl Builder<'_> {
         raw: Option<RawPotential>,
         state_names: &[String],
         mean0: &[f64],
+        t0: f64,
         steps: usize,
+        params: &Parameters,
         options: &LoadOptions<'_>,
     ) -> BuildResult<(Option<BuiltinPotential>, Option<ObservationFile>)> {
         let m = state_names.len();
         let mut observation_file = None;
         let potential = match raw {
             None => None,
+            Some(RawPotential::Expression {
+                l,
+                sigma_nu,
+                v,
+                domain,
+                observations,
+            }) => {
+                let (names, y) = match observations {
+                    None => (Vec::new(), Vec::new()),
+                    Some(observations) => {
+                        let file = self.observation_file(observations);
+                        let ny = file.columns.len();
+                        let y = self.observations_if_read(&file, ny, steps, options)?;
+                        let names = file.columns.clone();
+                        self.names("potential.observations.columns", &names)?;
+                        if let Some(n) = names.iter().find(|n| {
+                            state_names.contains(n) || params.iter().any(|(p, _)| p == *n)
+                        }) {
+                            return Err(self.err(
+                                "potential.observations.columns",
+                                format!("`{n}` is also a state or parameter name"),
+                            ));
+                        }
+                        observation_file = Some(file);
+                        (names, y)
+                    }
+                };
+                Some(BuiltinPotential::Expression(Box::new(
+                    self.expression_potential(
+                        l,
+                        sigma_nu,
+                        v,
+                        domain,
+                        &names,
+                        y,
+                        state_names,
+                        mean0,
+                        t0,
+                        params,
+                    )?,
+                )))
+            }
             Some(RawPotential::QuadraticTarget { sigma_nu, target }) => {
                 let (_, l) = self.spd("potential.sigma_nu", &sigma_nu, m)?;
                 let target = self.target("potential.target", &target, m)?;
@@ -255,19 +343,8 @@ impl Builder<'_> {
                         ),
                     ));
                 }
-                let file = ObservationFile {
-                    path: self
-                        .file
-                        .parent()
-                        .unwrap_or(Path::new("."))
-                        .join(&observations.file),
-                    step_column: observations.step_column,
-                    columns: observations.columns,
-                };
-                let y = match options.observations {
-                    Some(reader) => self.observations(reader, &file, n, steps)?,
-                    None => Vec::new(),
-                };
+                let file = self.observation_file(observations);
+                let y = self.observations_if_read(&file, n, steps, options)?;
                 observation_file = Some(file);
                 Some(match measurement {
                     RawMeasurement::Linear { c } => {

@@ -50,6 +50,7 @@
 
 mod builtin;
 mod error;
+mod expressions;
 mod fields;
 mod observations;
 mod parse;
@@ -84,6 +85,8 @@ pub struct LoadOptions<'a> {
     /// Reads the observation file of an observation potential. Without a reader the
     /// potential is built with no observations (enough to generate them).
     pub observations: Option<&'a dyn TableReader>,
+    /// Overrides of `[parameters]` (`--set name=value`); an unknown name is an error.
+    pub parameters: Vec<(String, f64)>,
 }
 
 impl std::fmt::Debug for LoadOptions<'_> {
@@ -91,6 +94,7 @@ impl std::fmt::Debug for LoadOptions<'_> {
         f.debug_struct("LoadOptions")
             .field("steps", &self.steps)
             .field("observations", &self.observations.is_some())
+            .field("parameters", &self.parameters)
             .finish()
     }
 }
@@ -114,6 +118,8 @@ pub struct Scenario {
     pub potential: Option<BuiltinPotential>,
     /// The observation file of an observation potential.
     pub observation_file: Option<ObservationFile>,
+    /// The values of `[parameters]` after the `--set` overrides, in name order.
+    pub parameters: Vec<(String, f64)>,
 }
 
 impl Scenario {

@@ -48,6 +48,8 @@ pub(super) struct RawScenario {
     pub(super) description: Option<String>,
     pub(super) time: RawTime,
     pub(super) state: RawState,
+    /// `[parameters]`: named numbers for the expressions of the file.
+    pub(super) parameters: Option<std::collections::BTreeMap<String, f64>>,
     pub(super) drift: RawDrift,
     pub(super) diffusion: RawDiffusion,
     pub(super) potential: Option<RawPotential>,
@@ -80,13 +82,47 @@ tagged! {
             frequency: Option<f64>,
         },
         "affine" => Affine { a: Vec<Vec<f64>>, b: Vec<f64> },
+        "expression" => Expression { f: Vec<String> },
     }
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawDiffusion {
-    pub(super) q: Vec<Vec<f64>>,
+    pub(super) q: Vec<Vec<RawEntry>>,
+}
+
+/// A matrix entry: a number, or an expression string (of `t` and the parameters for
+/// `diffusion.q`, of the parameters for `potential.sigma_nu`).
+#[derive(Debug, Clone, PartialEq)]
+pub(super) enum RawEntry {
+    Number(f64),
+    Expression(String),
+}
+
+impl<'de> Deserialize<'de> for RawEntry {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct Entry;
+        impl serde::de::Visitor<'_> for Entry {
+            type Value = RawEntry;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a number or an expression string")
+            }
+            fn visit_f64<E>(self, v: f64) -> Result<RawEntry, E> {
+                Ok(RawEntry::Number(v))
+            }
+            fn visit_i64<E>(self, v: i64) -> Result<RawEntry, E> {
+                Ok(RawEntry::Number(v as f64))
+            }
+            fn visit_u64<E>(self, v: u64) -> Result<RawEntry, E> {
+                Ok(RawEntry::Number(v as f64))
+            }
+            fn visit_str<E>(self, v: &str) -> Result<RawEntry, E> {
+                Ok(RawEntry::Expression(v.to_string()))
+            }
+        }
+        deserializer.deserialize_any(Entry)
+    }
 }
 
 tagged! {
@@ -105,6 +141,13 @@ tagged! {
             sigma_nu: Vec<Vec<f64>>,
             measurement: RawMeasurement,
             observations: RawObservations,
+        },
+        "expression" => Expression {
+            l: Vec<String>,
+            sigma_nu: Option<Vec<Vec<RawEntry>>>,
+            v: Option<String>,
+            domain: Option<Vec<String>>,
+            observations: Option<RawObservations>,
         },
     }
 }

@@ -3,6 +3,7 @@
 //! `builtin` module), into a [`Scenario`]. Fields are checked in file order, so the
 //! first error reported is the first one in the file.
 
+use super::expressions::Entries;
 use super::fields::{BuildResult, Builder, refused_pivot};
 use super::toml_types::{RawControl, RawScenario};
 use super::{LoadOptions, MAX_STEPS, Scenario};
@@ -58,11 +59,40 @@ impl Builder<'_> {
         let m = raw.state.names.len();
         let mean0 = self.vector("state.mean", &raw.state.mean, m)?;
         let (cov0, _) = self.spd("state.cov", &raw.state.cov, m)?;
-        let (q, q_chol) = self.spd("diffusion.q", &raw.diffusion.q, m)?;
+        let parameters = self.parameters(raw.parameters, &options.parameters, &raw.state.names)?;
+        let q_scope = super::expressions::state_scope(&raw.state.names, &[], &parameters);
+        let (q, q_chol, diffusion_schedule) =
+            match self.entries("diffusion.q", &raw.diffusion.q, &q_scope)? {
+                Entries::Numbers(numbers) => {
+                    let (q, l) = self.spd("diffusion.q", &numbers, m)?;
+                    (q, l, None)
+                }
+                Entries::Expressions(exprs) => {
+                    let schedule =
+                        self.diffusion_schedule(exprs, &raw.diffusion.q, &raw.state.names)?;
+                    let mut q = vec![0.0; m * m];
+                    schedule.eval(t0, &mut q);
+                    let rows: Vec<Vec<f64>> = q.chunks(m).map(<[f64]>::to_vec).collect();
+                    let (q, l) = self.spd("diffusion.q", &rows, m).map_err(|e| {
+                        self.err(
+                            "diffusion.q",
+                            format!("at t0 = {t0}: {}", super::expressions::strip_file(&e)),
+                        )
+                    })?;
+                    (q, l, Some(schedule))
+                }
+            };
 
-        let drift = self.drift(raw.drift, m)?;
-        let (potential, observation_file) =
-            self.potential(raw.potential, &raw.state.names, &mean0, steps, options)?;
+        let drift = self.drift(raw.drift, &raw.state.names, &parameters)?;
+        let (potential, observation_file) = self.potential(
+            raw.potential,
+            &raw.state.names,
+            &mean0,
+            t0,
+            steps,
+            &parameters,
+            options,
+        )?;
         let control = self.control(raw.control, &raw.state.names)?;
 
         let name = raw.name.unwrap_or_else(|| {
@@ -71,7 +101,7 @@ impl Builder<'_> {
                 |s| s.to_string_lossy().into_owned(),
             )
         });
-        Ok(Scenario {
+        let scenario = Scenario {
             name,
             description: raw.description.unwrap_or_default(),
             path: self.file.to_path_buf(),
@@ -86,13 +116,19 @@ impl Builder<'_> {
                 cov0,
                 q,
                 q_chol,
+                diffusion_schedule,
                 b: control.b,
                 r: control.r,
             },
             drift,
             potential,
             observation_file,
-        })
+            parameters,
+        };
+        if let Err(e) = scenario.spec.check_diffusion_schedule() {
+            return Err(self.err("diffusion.q", e.to_string()));
+        }
+        Ok(scenario)
     }
 
     /// The `[control]` table (MODEL.md §3): `B` of full row rank `m`, `R` positive

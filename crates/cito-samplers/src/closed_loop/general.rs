@@ -58,14 +58,16 @@ impl Scratch {
     }
 }
 
-/// One prediction + update from `(s.x, s.p)` at step `k`, leaving `x̂⁺` in `s.xu`,
-/// `P⁺` in `s.p` and `u` in `s.u`.
+/// One prediction + update from `(s.x, s.p)` at step `k` with the diffusion
+/// covariance `q = Q(t_k)` (`m × m`, evaluated once per step by the caller), leaving
+/// `x̂⁺` in `s.xu`, `P⁺` in `s.p` and `u` in `s.u`.
 #[inline(always)]
 pub(super) fn update_path<D: Dims, M: Model>(
     d: D,
     model: &M,
     pot: &M::Potential,
     g_ctrl: &[f64],
+    q: &[f64],
     k: usize,
     s: &mut Scratch,
 ) -> Result<(), FailureKind> {
@@ -85,7 +87,7 @@ pub(super) fn update_path<D: Dims, M: Model>(
     mul(&s.jf[..m * m], &s.p[..m * m], &mut s.tmp[..m * m], m, m, m);
     mul_t(&s.tmp[..m * m], &s.jf[..m * m], &mut s.pp[..m * m], m, m, m);
     for i in 0..m * m {
-        s.pp[i] += spec.q[i] * dt;
+        s.pp[i] += q[i] * dt;
     }
     // Linearisation of the potential at x̂⁻.
     let at = spec.at(k + 1);
@@ -208,6 +210,7 @@ impl ClosedLoopBlock {
         let pot = model.potential().ok_or(SampleError::NoPotential)?;
         let (m, p, nb) = (d.m(), d.p(), self.range.n);
         self.normals.fill(m, &mut self.eps);
+        let q = model.spec().diffusion_at(k);
         let s = &mut self.scratch;
         for i in 0..nb {
             if !self.live[i] {
@@ -222,7 +225,7 @@ impl ClosedLoopBlock {
                     s.p[b * m + a] = v;
                 }
             }
-            let mut result = update_path(d, model, pot, &setup.control, k, s);
+            let mut result = update_path(d, model, pot, &setup.control, &q, k, s);
             if result.is_ok() {
                 // Draw x ← x̂⁺ + chol(P⁺) ε.
                 s.a[..m * m].copy_from_slice(&s.p[..m * m]);

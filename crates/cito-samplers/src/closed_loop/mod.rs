@@ -5,7 +5,7 @@
 //! state, with the Jacobians at its own state:
 //!
 //! ```text
-//! x̂⁻ = x_i + f(t_k, x_i) Δt,   P⁻ = F P_i Fᵀ + Q Δt
+//! x̂⁻ = x_i + f(t_k, x_i) Δt,   P⁻ = F P_i Fᵀ + Q(t_k) Δt
 //! S = Σ_ν/Δt + H P⁻ Hᵀ,   K = P⁻ Hᵀ S⁻¹,   x̂⁺ = x̂⁻ + K Σ_ν g
 //! P⁺ = (I − KH) P⁻ (I − KH)ᵀ + K (Σ_ν/Δt) Kᵀ,   u_i = G (x̂⁺ − x̂⁻)
 //! ```
@@ -217,7 +217,7 @@ impl ClosedLoopBlock {
         let (n_res, np) = (pot.residual_dim(), model.spec().control_dim());
         assert!(x.len() == m && p.len() == m * m, "x is m, p is m × m");
         if (m, n_res, np) == (2, 2, 2) {
-            let c = Consts2::new(model.spec(), &setup.control);
+            let c = Consts2::new(model.spec(), &setup.control, k);
             let mut sc = Chunk2::new();
             let (mut xa, mut xb) = ([x[0]], [x[1]]);
             let (mut p00, mut p01, mut p11) = ([p[0]], [0.5 * (p[1] + p[2])], [p[3]]);
@@ -243,7 +243,8 @@ impl ClosedLoopBlock {
         let mut s = Scratch::new(m, n_res, np);
         s.x.copy_from_slice(x);
         s.p.copy_from_slice(p);
-        update_path(d, model, pot, &setup.control, k, &mut s)?;
+        let q = model.spec().diffusion_at(k);
+        update_path(d, model, pot, &setup.control, &q, k, &mut s)?;
         s.a.copy_from_slice(&s.p);
         if !cholesky_in_place(&mut s.a, m) {
             return Err(FailureKind::NotPositiveDefinite);

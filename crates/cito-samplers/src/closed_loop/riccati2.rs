@@ -21,16 +21,18 @@ const CHUNK: usize = 64;
 pub(super) struct Consts2 {
     dt: f64,
     inv_dt: f64,
-    /// `Q Δt`: (0,0), the symmetrised (0,1), (1,1).
+    /// `Q(t_k) Δt`: (0,0), the symmetrised (0,1), (1,1).
     qd: [f64; 3],
     /// The control map `G` (2 × 2, row-major).
     g: [f64; 4],
 }
 
 impl Consts2 {
-    pub(super) fn new(spec: &ModelSpec, control: &[f64]) -> Self {
+    /// The constants of the step `k → k + 1` (`Q(t_k)`: the constant `Q` unless the
+    /// model has a diffusion schedule).
+    pub(super) fn new(spec: &ModelSpec, control: &[f64], k: usize) -> Self {
         let dt = spec.dt;
-        let q = &spec.q;
+        let q = spec.diffusion_at(k);
         Consts2 {
             dt,
             inv_dt: 1.0 / dt,
@@ -527,7 +529,7 @@ impl ClosedLoopBlock {
         let pot = model.potential().ok_or(SampleError::NoPotential)?;
         let nb = self.range.n;
         self.normals.fill(2, &mut self.eps);
-        let c = Consts2::new(model.spec(), &setup.control);
+        let c = Consts2::new(model.spec(), &setup.control, k);
         let sc = self.chunk.as_mut().expect("2-D scratch");
         let [xa, xb] = split_cols_mut::<2>(&mut self.x, nb);
         let [c00, c01, c11] = split_cols_mut::<3>(&mut self.cov, nb);

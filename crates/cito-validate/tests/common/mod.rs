@@ -18,6 +18,7 @@ pub fn scenario(name: &str, steps: usize) -> Scenario {
         &LoadOptions {
             steps: Some(steps),
             observations: None,
+            ..Default::default()
         },
     )
     .unwrap()
