@@ -30,4 +30,8 @@ pub(crate) struct SamplerFlags {
     /// Closed-loop: draw x₀ ~ N(x̂₀, P₀) instead of starting every path at x̂₀.
     #[arg(long)]
     pub(crate) closed_loop_drawn: bool,
+    /// Closed-loop: per-path (each path carries its own covariance) | shared (every
+    /// path uses the difference equations' covariance and gain at their mean).
+    #[arg(long, default_value = "per-path")]
+    pub(crate) covariance: cito_engine::Covariance,
 }

@@ -104,6 +104,7 @@ pub(crate) fn generate(scenario: &Scenario, seed: u64) -> Result<Table> {
             cito_model::BuiltinDrift::LimitCycle(d) => d.eval(t, &x, &mut f),
             cito_model::BuiltinDrift::Affine(d) => d.eval(t, &x, &mut f),
             cito_model::BuiltinDrift::Expression(d) => d.eval(t, &x, &mut f),
+            cito_model::BuiltinDrift::Lorenz96(d) => d.eval(t, &x, &mut f),
         }
         truth_noise.fill(m, &mut eps);
         for c in 0..m {

@@ -133,6 +133,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
         resampler: args.options.resampler,
         strict: args.strict,
         closed_loop_drawn: args.options.closed_loop_drawn,
+        closed_loop_covariance: args.options.covariance,
         keep_paths: if args.paths_out.is_some() {
             args.paths_keep
         } else {

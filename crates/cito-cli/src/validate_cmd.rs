@@ -123,6 +123,7 @@ fn prepare(args: &ValidateArgs) -> Result<Plan> {
                 .unwrap_or_default();
             spec.expect_exact = args.expect_exact || c.expect_exact;
             spec.closed_loop_drawn = args.options.closed_loop_drawn || c.closed_loop_drawn;
+            spec.closed_loop_covariance = args.options.covariance;
             engine_defaults(&mut spec);
             cases.push(Prepared { scenario, spec });
         }
@@ -149,6 +150,7 @@ fn prepare(args: &ValidateArgs) -> Result<Plan> {
         spec.perturb = args.perturb.clone().unwrap_or_default();
         spec.expect_exact = args.expect_exact;
         spec.closed_loop_drawn = args.options.closed_loop_drawn;
+        spec.closed_loop_covariance = args.options.covariance;
         engine_defaults(&mut spec);
         (vec![Prepared { scenario, spec }], None)
     };

@@ -37,6 +37,7 @@ pub mod registry;
 mod summary;
 
 pub use cito_samplers::backward::Estimate;
+pub use cito_samplers::closed_loop::Covariance;
 pub use cito_samplers::{BlockRange, BlockReport, Reference, Sampler, SamplerInfo};
 pub use collect::{Collector, Moments, QUANTILE_LEVELS, QuantileRanges, Quantiles, StepStats};
 pub use expect::{
@@ -70,6 +71,8 @@ pub struct RunConfig {
     pub strict: bool,
     /// Closed-loop: draw `x₀ ~ N(x̂₀, P₀)` instead of starting at `x̂₀`.
     pub closed_loop_drawn: bool,
+    /// Closed-loop: a covariance per path (the default) or one shared covariance.
+    pub closed_loop_covariance: Covariance,
     /// Record the first `keep_paths` paths…
     pub keep_paths: u64,
     /// …every `every` steps (and the last step).
@@ -88,6 +91,7 @@ impl RunConfig {
             resampler: Resampler::Systematic,
             strict: false,
             closed_loop_drawn: false,
+            closed_loop_covariance: Covariance::PerPath,
             keep_paths: 0,
             every: 1,
         }

@@ -2,7 +2,7 @@
 //! implementation of [`Sampler`]. A new sampler is its file in `cito-samplers` plus
 //! one entry in [`SAMPLERS`] and one arm in [`run`].
 
-use crate::{Collector, EngineError, Progress, RunConfig, RunOutput, run_sampler};
+use crate::{Collector, Covariance, EngineError, Progress, RunConfig, RunOutput, run_sampler};
 use cito_model::Model;
 use cito_samplers::closed_loop::ClosedLoop;
 use cito_samplers::free::Free;
@@ -47,7 +47,11 @@ pub(crate) fn run<M: Model, C: Collector>(
         "free" => run_sampler(model, &Free, cfg, collector, progress),
         "weighted" => run_sampler(model, &Weighted, cfg, collector, progress),
         "closed-loop" => {
-            let s = ClosedLoop::new(model, cfg.closed_loop_drawn)?;
+            let s = ClosedLoop::with_covariance(
+                model,
+                cfg.closed_loop_drawn,
+                cfg.closed_loop_covariance,
+            )?;
             run_sampler(model, &s, cfg, collector, progress)
         }
         other => Err(EngineError::Config(format!(
@@ -73,7 +77,15 @@ pub fn options_metadata(cfg: &RunConfig) -> Vec<(String, String)> {
         } else {
             "mean"
         };
-        vec![("cito.closed_loop_start".into(), start.into())]
+        let mut meta = vec![("cito.closed_loop_start".into(), start.into())];
+        // Written only when not the default, so per-path files keep their bytes.
+        if cfg.closed_loop_covariance != Covariance::PerPath {
+            meta.push((
+                "cito.closed_loop_covariance".into(),
+                cfg.closed_loop_covariance.name().into(),
+            ));
+        }
+        meta
     } else {
         Vec::new()
     }

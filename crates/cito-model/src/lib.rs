@@ -4,9 +4,9 @@
 //!
 //! * [`traits`] — the [`Drift`], [`Potential`] and [`Model`] traits (MODEL.md §1–2),
 //!   which the moment equations and the samplers are generic over;
-//! * [`drift`] and [`potential`] — the built-in drifts (the paper's limit cycle
-//!   eq:07-27, affine) and potentials (quadratic target, log barrier, double well,
-//!   EKF observation);
+//! * [`drift`], [`lorenz96`] and [`potential`] — the built-in drifts (the paper's
+//!   limit cycle eq:07-27, affine, Lorenz-96) and potentials (quadratic target, log
+//!   barrier, double well, EKF observation);
 //! * [`scenario`] — the TOML scenario format, validated into a [`Scenario`] whose
 //!   [`Scenario::visit`] hands a monomorphised model to a [`ModelVisitor`];
 //! * [`terminal`] — the terminal functions `C_N(x)` of the dual backward formula
@@ -28,12 +28,14 @@ pub mod dense;
 pub mod drift;
 pub mod error;
 pub mod expression;
+pub mod lorenz96;
 pub mod potential;
 pub mod scenario;
 pub mod terminal;
 pub mod traits;
 
 pub use error::ModelError;
+pub use lorenz96::{Integrator, Lorenz96};
 pub use scenario::{
     BuiltinDrift, BuiltinPotential, LoadOptions, MAX_STEPS, ModelVisitor, Scenario, ScenarioError,
     TableReader,

@@ -365,3 +365,68 @@ fn two_dimensional_variants_match_reference() {
         );
     }
 }
+
+/// A random symmetric positive-definite `m × m` matrix (`B Bᵀ / m + floor I`, scaled),
+/// from a SplitMix64 stream.
+fn random_spd(state: &mut u64, m: usize, scale: f64, floor: f64) -> Vec<f64> {
+    let b: Vec<f64> = (0..m * m).map(|_| uniform(state)).collect();
+    (0..m * m)
+        .map(|k| {
+            let (i, j) = (k / m, k % m);
+            let s: f64 = (0..m).map(|c| b[i * m + c] * b[j * m + c]).sum();
+            scale * (s / m as f64 + if i == j { floor } else { 0.0 })
+        })
+        .collect()
+}
+
+/// SplitMix64 in `[-1, 1)`.
+fn uniform(state: &mut u64) -> f64 {
+    *state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^= z >> 31;
+    (z >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+}
+
+/// Every kernel the dimension selects (the lane kernel up to m = 8, the per-path
+/// kernel beyond) against the faer reference, on random affine models with a random
+/// quadratic target, from random states and covariances.
+#[test]
+fn every_dimension_matches_reference() {
+    let mut r = 20261220u64;
+    for m in [3, 4, 5, 8, 13, 40] {
+        let names: Vec<String> = (1..=m).map(|i| format!("x{i}")).collect();
+        let q = random_spd(&mut r, m, 0.02, 0.3);
+        let spec = ModelSpec::new(
+            names,
+            0.5,
+            0.0,
+            100,
+            vec![0.0; m],
+            random_spd(&mut r, m, 1.0, 0.5),
+            q,
+        )
+        .unwrap();
+        let a = (0..m * m)
+            .map(|k| 0.1 * uniform(&mut r) - if k % (m + 1) == 0 { 0.2 } else { 0.0 })
+            .collect();
+        let b = (0..m).map(|_| 0.01 * uniform(&mut r)).collect();
+        let drift = Affine::new(a, b).unwrap();
+        let target = (0..m).map(|_| uniform(&mut r)).collect();
+        let w = random_spd(&mut r, m, 20.0, 1.0);
+        let pot = QuadraticTarget::new(Target::Constant(target), w).unwrap();
+        let model = ItoModel {
+            spec: &spec,
+            drift: &drift,
+            potential: Some(&pot),
+        };
+        for k in [0, 9] {
+            for scale in [1e-3, 1.0, 30.0] {
+                let x: Vec<f64> = (0..m).map(|_| 2.0 * uniform(&mut r)).collect();
+                let p = random_spd(&mut r, m, scale, 0.2);
+                assert!(check_one(&format!("m = {m}"), &model, k, &x, &p));
+            }
+        }
+    }
+}

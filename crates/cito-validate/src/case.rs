@@ -45,6 +45,8 @@ pub struct CaseSpec {
     pub expect_exact: bool,
     /// Closed-loop: paths drawn from `N(x̂₀, P₀)` (reference `C₀ = P₀`).
     pub closed_loop_drawn: bool,
+    /// Closed-loop: per-path or shared covariance (the reference is the same).
+    pub closed_loop_covariance: cito_engine::Covariance,
     /// Engine block size.
     pub block: usize,
     /// Weighted: resampling threshold.
@@ -73,6 +75,7 @@ impl CaseSpec {
             perturb: Perturbation::none(),
             expect_exact: false,
             closed_loop_drawn: false,
+            closed_loop_covariance: d.closed_loop_covariance,
             block: d.block,
             resample_threshold: d.resample_threshold,
             resampler: d.resampler,
@@ -100,6 +103,7 @@ impl CaseSpec {
             resample_threshold: self.resample_threshold,
             resampler: self.resampler,
             closed_loop_drawn: self.closed_loop_drawn,
+            closed_loop_covariance: self.closed_loop_covariance,
             ..RunConfig::new(self.sampler, self.paths, seed)
         }
     }

@@ -5,7 +5,7 @@
 //! | knob | what is scaled by `f` |
 //! |---|---|
 //! | `q` | the diffusion `Q` (its Cholesky factor by `√f`), or `Q(t)` at every `t` |
-//! | `drift` | the affine `A` (not `b`), or the limit cycle's rate `ε` |
+//! | `drift` | the affine `A` (not `b`), the limit cycle's rate `ε`, or the Lorenz-96 forcing `F` |
 //! | `target` | the target `d(t)` of a quadratic-target or double-well potential (`d` or `d₀`) |
 //! | `sigma_nu` | `Σ_ν` of a quadratic-target or double-well potential (`Σ_ν⁻¹` by `1/f`) |
 //! | `p0` | the initial covariance `P₀` |
@@ -25,7 +25,7 @@ use std::str::FromStr;
 pub enum Knob {
     /// The diffusion `Q`.
     Q,
-    /// The drift's `A` or rate.
+    /// The drift's `A`, rate or forcing.
     Drift,
     /// The potential's target.
     Target,
@@ -189,6 +189,15 @@ fn scale(s: &mut Scenario, knob: Knob, f: f64) -> Result<(), ValidateError> {
                     rate: l.rate * f,
                     ..l.clone()
                 }),
+                BuiltinDrift::Lorenz96(l) => BuiltinDrift::Lorenz96(
+                    cito_model::Lorenz96::new(
+                        cito_model::Drift::dim(l),
+                        l.forcing() * f,
+                        l.integrator(),
+                        l.dt(),
+                    )
+                    .map_err(|e| bad(&e.to_string()))?,
+                ),
                 BuiltinDrift::Expression(_) => {
                     return Err(bad(
                         "the drift is an expression; to test a wrong drift, change one of its \

@@ -12,6 +12,7 @@ use super::toml_types::{RawDrift, RawMeasurement, RawObservations, RawPotential}
 use crate::dense::spd_inverse_from_cholesky;
 use crate::drift::{Affine, LimitCycle};
 use crate::expression::{ExprDrift, ExprPotential};
+use crate::lorenz96::{Integrator, Lorenz96};
 use crate::potential::{
     DoubleWell, LinearMeasurement, LogBarrier, Measurement, Observation, QuadraticTarget,
     RangeBearing, Ranges,
@@ -28,6 +29,8 @@ pub enum BuiltinDrift {
     Affine(Affine),
     /// One expression per coordinate (`kind = "expression"`).
     Expression(Box<ExprDrift>),
+    /// Lorenz-96, Euler or RK4 (`kind = "lorenz96"`).
+    Lorenz96(Lorenz96),
 }
 
 /// A built-in potential.
@@ -84,6 +87,7 @@ impl Scenario {
             BuiltinDrift::Expression(d) => {
                 visit_potential(&self.spec, &**d, &self.potential, visitor)
             }
+            BuiltinDrift::Lorenz96(d) => visit_potential(&self.spec, d, &self.potential, visitor),
         }
     }
 
@@ -176,11 +180,13 @@ impl Builder<'_> {
         }
     }
 
-    /// The `[drift]` table, for a state of dimension `m`.
+    /// The `[drift]` table, for a state of dimension `m` and the step `dt` of
+    /// `time.dt` (which the RK4 Lorenz-96 drift integrates over).
     pub(super) fn drift(
         &self,
         raw: RawDrift,
         state_names: &[String],
+        dt: f64,
         params: &Parameters,
     ) -> BuildResult<BuiltinDrift> {
         let m = state_names.len();
@@ -212,6 +218,40 @@ impl Builder<'_> {
                 let a = self.matrix("drift.a", &a, m, m)?;
                 let b = self.vector("drift.b", &b, m)?;
                 BuiltinDrift::Affine(self.constructed("drift", Affine::new(a, b))?)
+            }
+            RawDrift::Lorenz96 {
+                forcing,
+                integrator,
+            } => {
+                if m < 4 {
+                    return Err(self.err(
+                        "drift.kind",
+                        format!(
+                            "`lorenz96` needs a state of at least 4 coordinates (its indices \
+                             i − 2, i − 1, i, i + 1 are taken mod m), but the state has {m}"
+                        ),
+                    ));
+                }
+                let forcing = self.finite("drift.forcing", forcing)?;
+                let integrator = match integrator.as_deref() {
+                    None => Integrator::Euler,
+                    Some(name) => Integrator::from_name(name).ok_or_else(|| {
+                        self.err(
+                            "drift.integrator",
+                            format!(
+                                "unknown integrator `{name}`, expected one of {}",
+                                Integrator::NAMES
+                                    .iter()
+                                    .map(|n| format!("\"{n}\""))
+                                    .collect::<Vec<_>>()
+                                    .join(", ")
+                            ),
+                        )
+                    })?,
+                };
+                BuiltinDrift::Lorenz96(
+                    self.constructed("drift", Lorenz96::new(m, forcing, integrator, dt))?,
+                )
             }
         })
     }

@@ -83,6 +83,10 @@ tagged! {
         },
         "affine" => Affine { a: Vec<Vec<f64>>, b: Vec<f64> },
         "expression" => Expression { f: Vec<String> },
+        "lorenz96" => Lorenz96 {
+            forcing: f64,
+            integrator: Option<String>,
+        },
     }
 }
 

@@ -83,7 +83,7 @@ impl Builder<'_> {
                 }
             };
 
-        let drift = self.drift(raw.drift, &raw.state.names, &parameters)?;
+        let drift = self.drift(raw.drift, &raw.state.names, dt, &parameters)?;
         let (potential, observation_file) = self.potential(
             raw.potential,
             &raw.state.names,

@@ -20,30 +20,40 @@
 //! per chunk ([`Drift::eval_jacobian_block`], [`Potential::linearize_block`], so the
 //! time-dependent parts such as `sin(ωt)` and `d(t)` are computed once), then the
 //! 2 × 2 Riccati algebra runs lane by lane in branch-free code that vectorises;
-//! failures become a per-lane code handled after the chunk. Other dimensions run the
-//! per-path kernel of [`crate::kernels`] with run-time dimensions. Both are tested
-//! against the faer reference of `cito-moments` (`tests/kernel_vs_moments.rs`).
+//! failures become a per-lane code handled after the chunk. The other square cases up
+//! to m = 8 (and m = 2 with a scalar residual) run the same scheme generically: the
+//! lane kernel, const-generic in `(m, n)`, whose arithmetic is the per-path kernel's
+//! operation for operation (so its bits are the per-path kernel's). Other dimensions
+//! run the per-path kernel of [`crate::kernels`] with run-time dimensions. All are
+//! tested against the faer reference of `cito-moments` (`tests/kernel_vs_moments.rs`).
 //!
 //! This module holds the sampler, its per-run constants and the block with its public
 //! API; the kernels live in
 //!
 //! - `general`: the per-path update for any dimensions and the block step running it;
 //! - `riccati2`: the batched 2 × 2 structure-of-arrays kernel and its block step;
+//! - `lanes`: the batched kernel for small `(m, n)`, const-generic, and its block step;
 //! - `failure`: the per-lane failure codes of the batched kernel.
 //!
 //! [`Drift::eval_jacobian_block`]: cito_model::Drift::eval_jacobian_block
 
+mod faer_path;
 mod failure;
 mod general;
+mod lanes;
 mod riccati2;
+mod shared;
 
 use crate::kernels::{Dynamic, cholesky_in_place, packed_index};
 use crate::{BlockRange, BlockReport, FailureKind, Reference, SampleError, Sampler, SamplerInfo};
 use cito_model::{Model, Potential};
 use cito_paths::BlockNormals;
+use faer_path::{FAER_MIN, FaerScratch, update_path_faer};
 use failure::failure_kind;
 use general::{Scratch, update_path};
+use lanes::{ChunkLanes, LaneConsts, model_calls, update_single_lanes};
 use riccati2::{Chunk2, Consts2, Lanes2, chunk_2x2};
+use shared::SharedGain;
 
 /// The closed-loop sampler (its per-run constants: the control map and the start).
 #[derive(Debug, Clone)]
@@ -60,13 +70,60 @@ pub static INFO: SamplerInfo = SamplerInfo {
     control: true,
 };
 
+/// Which covariance the paths use (`cito run --covariance`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Covariance {
+    /// Every path carries its own covariance (the paper's sampler, `O(m³)` per path).
+    #[default]
+    PerPath,
+    /// Every path uses the covariance and gain of the difference equations along their
+    /// own mean (`O(m³)` per step, `O(m²)` per path; see the `shared` module).
+    Shared,
+}
+
+impl Covariance {
+    /// The names on the command line, in this order.
+    pub const NAMES: [&'static str; 2] = ["per-path", "shared"];
+
+    /// The name on the command line and in the metadata.
+    pub fn name(self) -> &'static str {
+        match self {
+            Covariance::PerPath => Self::NAMES[0],
+            Covariance::Shared => Self::NAMES[1],
+        }
+    }
+}
+
+impl std::str::FromStr for Covariance {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "per-path" => Ok(Covariance::PerPath),
+            "shared" => Ok(Covariance::Shared),
+            other => Err(format!(
+                "unknown covariance `{other}`; valid values are {}",
+                Self::NAMES.join(", ")
+            )),
+        }
+    }
+}
+
 impl ClosedLoop {
     /// Checks that the model has a potential and precomputes the control map.
     /// `drawn`: start paths from `N(x̂₀, P₀)` instead of at `x̂₀`.
     pub fn new<M: Model>(model: &M, drawn: bool) -> Result<Self, SampleError> {
-        Ok(ClosedLoop {
-            setup: ClosedLoopSetup::new(model, drawn)?,
-        })
+        Self::with_covariance(model, drawn, Covariance::PerPath)
+    }
+
+    /// [`new`](Self::new) with the choice of covariance.
+    pub fn with_covariance<M: Model>(
+        model: &M,
+        drawn: bool,
+        covariance: Covariance,
+    ) -> Result<Self, SampleError> {
+        let mut setup = ClosedLoopSetup::new(model, drawn)?;
+        setup.covariance = covariance;
+        Ok(ClosedLoop { setup })
     }
 
     /// The per-run constants.
@@ -112,6 +169,7 @@ impl<M: Model> Sampler<M> for ClosedLoop {
 pub struct ClosedLoopSetup {
     control: Vec<f64>,
     drawn: bool,
+    covariance: Covariance,
 }
 
 impl ClosedLoopSetup {
@@ -125,7 +183,11 @@ impl ClosedLoopSetup {
         let g = cito_moments::ControlMap::new(spec);
         let (p, m) = (spec.control_dim(), spec.dim());
         let control = (0..p * m).map(|k| g.matrix()[(k / m, k % m)]).collect();
-        Ok(ClosedLoopSetup { control, drawn })
+        Ok(ClosedLoopSetup {
+            control,
+            drawn,
+            covariance: Covariance::PerPath,
+        })
     }
 }
 
@@ -159,6 +221,73 @@ pub struct ClosedLoopBlock {
     scratch: Scratch,
     /// Scratch of the batched kernel (`m = n = p = 2` only).
     chunk: Option<Chunk2>,
+    /// Scratch of the lane kernel (the dimensions of [`lane_kernel`] only).
+    lanes: Option<ChunkLanes>,
+    /// The shared covariance and gain (`Covariance::Shared` only; `cov` is then empty).
+    shared: Option<SharedGain>,
+    /// Scratch of the faer kernel (`m ≥ FAER_MIN` only).
+    faer: Option<FaerScratch>,
+}
+
+/// Whether `(m, n, p)` run the lane kernel of [`lanes`] (instantiated for these
+/// `(m, n)`, any `p`): every square case up to 8 and the 2-D state with a scalar
+/// residual. `(2, 2, 2)` has the dedicated 2 × 2 kernel.
+fn lane_kernel(m: usize, n: usize, p: usize) -> bool {
+    (m, n, p) != (2, 2, 2)
+        && matches!(
+            (m, n),
+            (2, 1) | (2, 2) | (3, 3) | (4, 4) | (5, 5) | (6, 6) | (7, 7) | (8, 8)
+        )
+}
+
+/// Runs `$body` with the const generics `M`, `N` of the lane kernel for `(m, n)`
+/// (one of [`lane_kernel`]'s cases).
+macro_rules! with_lane_dims {
+    ($m:expr, $n:expr, |$cm:ident, $cn:ident| $body:expr) => {
+        match ($m, $n) {
+            (2, 1) => {
+                const $cm: usize = 2;
+                const $cn: usize = 1;
+                $body
+            }
+            (2, 2) => {
+                const $cm: usize = 2;
+                const $cn: usize = 2;
+                $body
+            }
+            (3, 3) => {
+                const $cm: usize = 3;
+                const $cn: usize = 3;
+                $body
+            }
+            (4, 4) => {
+                const $cm: usize = 4;
+                const $cn: usize = 4;
+                $body
+            }
+            (5, 5) => {
+                const $cm: usize = 5;
+                const $cn: usize = 5;
+                $body
+            }
+            (6, 6) => {
+                const $cm: usize = 6;
+                const $cn: usize = 6;
+                $body
+            }
+            (7, 7) => {
+                const $cm: usize = 7;
+                const $cn: usize = 7;
+                $body
+            }
+            (8, 8) => {
+                const $cm: usize = 8;
+                const $cn: usize = 8;
+                $body
+            }
+            _ => unreachable!("lane_kernel admits only these dimensions"),
+        }
+    };
 }
 
 impl ClosedLoopBlock {
@@ -175,11 +304,14 @@ impl ClosedLoopBlock {
             crate::em::Start::Point(&spec.mean0)
         };
         let (x, eps) = crate::em::start_states(spec, &mut normals, start, n);
-        let packed = m * (m + 1) / 2;
+        let shared = setup.covariance == Covariance::Shared;
+        let packed = if shared { 0 } else { m * (m + 1) / 2 };
         let mut cov = vec![0.0; packed * n];
         for i in 0..m {
             for j in i..m {
-                cov[packed_index(i, j, m) * n..][..n].fill(spec.cov0[i * m + j]);
+                if !shared {
+                    cov[packed_index(i, j, m) * n..][..n].fill(spec.cov0[i * m + j]);
+                }
             }
         }
         ClosedLoopBlock {
@@ -195,7 +327,10 @@ impl ClosedLoopBlock {
             n_failed: 0,
             normals,
             scratch: Scratch::new(m, n_res, p),
-            chunk: ((m, n_res, p) == (2, 2, 2)).then(Chunk2::new),
+            chunk: (!shared && (m, n_res, p) == (2, 2, 2)).then(Chunk2::new),
+            lanes: (!shared && lane_kernel(m, n_res, p)).then(|| ChunkLanes::new(m, n_res, p)),
+            shared: shared.then(|| SharedGain::new(spec, n_res, n)),
+            faer: (!shared && m >= FAER_MIN).then(|| FaerScratch::new(m, n_res, p)),
         }
     }
 
@@ -239,6 +374,28 @@ impl ClosedLoopBlock {
                 code => Err(failure_kind(code)),
             };
         }
+        if lane_kernel(m, n_res, np) {
+            let consts = LaneConsts::new(model.spec(), &setup.control, k);
+            let mut calls = |sc: &mut ChunkLanes| model_calls(model, pot, k, m, sc);
+            let (mean, cov, control) = with_lane_dims!(m, n_res, |CM, CN| {
+                update_single_lanes::<CM, CN>(&consts, &mut calls, x, p)?
+            });
+            return Ok(SingleUpdate { mean, cov, control });
+        }
+        if m >= FAER_MIN {
+            let mut s = FaerScratch::new(m, n_res, np);
+            s.x.copy_from_slice(x);
+            for (i, v) in p.iter().enumerate() {
+                s.p[(i / m, i % m)] = *v;
+            }
+            let q = model.spec().diffusion_at(k);
+            update_path_faer(model, pot, &setup.control, &q, k, &mut s)?;
+            return Ok(SingleUpdate {
+                mean: s.xu,
+                cov: (0..m * m).map(|i| s.p[(i / m, i % m)]).collect(),
+                control: s.u,
+            });
+        }
         let d = Dynamic { m, n: n_res, p: np };
         let mut s = Scratch::new(m, n_res, np);
         s.x.copy_from_slice(x);
@@ -264,15 +421,47 @@ impl ClosedLoopBlock {
         k: usize,
         strict: bool,
     ) -> Result<(), SampleError> {
+        if self.shared.is_some() {
+            return self.step_shared(model, setup, k, strict);
+        }
         match (self.m, self.n_res, self.p) {
-            (2, 2, 2) => self.step_2x2(model, setup, k, strict),
+            (2, 2, 2) if self.chunk.is_some() => self.step_2x2(model, setup, k, strict),
+            (m, n, _) if self.lanes.is_some() => {
+                let pot = model.potential().ok_or(SampleError::NoPotential)?;
+                let consts = LaneConsts::new(model.spec(), &setup.control, k);
+                let mut calls = |sc: &mut ChunkLanes| model_calls(model, pot, k, m, sc);
+                with_lane_dims!(m, n, |CM, CN| {
+                    self.step_lanes::<CM, CN>(&consts, &mut calls, k, strict)
+                })
+            }
+            _ if self.faer.is_some() => self.step_faer(model, setup, k, strict),
             (m, n, p) => self.step_with(Dynamic { m, n, p }, model, setup, k, strict),
         }
+    }
+
+    /// A test hook: from now on this block runs the per-path kernel whatever its
+    /// dimensions, so that tests can compare the batched kernels with it bit for bit.
+    #[doc(hidden)]
+    pub fn use_per_path_kernel(&mut self) {
+        self.chunk = None;
+        self.lanes = None;
+        self.faer = None;
+    }
+
+    /// The states of the block (`m` columns of `n`, structure of arrays), the packed
+    /// upper triangles of the path covariances (`m(m+1)/2` columns), the controls
+    /// (`p` columns) and which paths are live: a test hook for bit comparisons.
+    #[doc(hidden)]
+    pub fn raw_state(&self) -> (&[f64], &[f64], &[f64], &[bool]) {
+        (&self.x, &self.cov, &self.u, &self.live)
     }
 
     /// The path covariance of block-local path `i` (`m × m`, row-major).
     pub fn path_covariance(&self, i: usize) -> Vec<f64> {
         let (m, n) = (self.m, self.range.n);
+        if let Some(sh) = &self.shared {
+            return sh.covariance().to_vec();
+        }
         let mut out = vec![0.0; m * m];
         for a in 0..m {
             for b in a..m {

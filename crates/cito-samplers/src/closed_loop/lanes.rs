@@ -1,0 +1,653 @@
+//! The batched closed-loop kernel for small dimensions, generic in `M` (state) and
+//! `N` (residual) at compile time: chunks of [`LANES`] paths, one batched model call
+//! per chunk ([`Drift::eval_jacobian_block`], [`Potential::linearize_block`]), then
+//! the Riccati algebra with every matrix entry an array of lanes ([`riccati_lanes`]),
+//! so each arithmetic operation runs on all lanes at once and vectorises.
+//!
+//! The algebra is [`update_path`](super::general::update_path)'s, operation for
+//! operation and in the same order (the sums start from 0 and add their terms in the
+//! same sequence, the divisions are the same divisions), followed by the same draw,
+//! so the paths and statistics are the bits of the per-path kernel, which the tests
+//! check. Failures become a per-lane code with the per-path kernel's precedence
+//! (the first check to fail names the failure), handled after the chunk.
+//!
+//! Only the algebra is generic in the dimensions; the model calls are generic in the
+//! model only, so each `(M, N)` adds one copy of the algebra, not one per model.
+
+use super::ClosedLoopBlock;
+use super::failure::{CODE_DOMAIN, CODE_NON_FINITE, CODE_NOT_PD, failure_kind};
+use crate::SampleError;
+use crate::kernels::packed_index;
+use cito_model::traits::LinearizationMut;
+use cito_model::{Drift, Model, ModelSpec, Potential};
+
+/// Paths per chunk.
+pub(super) const LANES: usize = 8;
+
+/// One matrix entry (or vector coordinate) for every lane of a chunk.
+type Lane = [f64; LANES];
+
+const ZERO: Lane = [0.0; LANES];
+
+/// The per-step constants: `Δt`, `Q(t_k) Δt` and the control map `G` (`p × m`).
+#[derive(Debug, Clone)]
+pub(super) struct LaneConsts {
+    dt: f64,
+    qdt: Vec<f64>,
+    g: Vec<f64>,
+    p: usize,
+}
+
+impl LaneConsts {
+    /// The constants of the step `k → k + 1`.
+    pub(super) fn new(spec: &ModelSpec, control: &[f64], k: usize) -> Self {
+        let dt = spec.dt;
+        LaneConsts {
+            dt,
+            qdt: spec.diffusion_at(k).iter().map(|q| q * dt).collect(),
+            g: control.to_vec(),
+            p: spec.control_dim(),
+        }
+    }
+}
+
+/// The chunk's model inputs and outputs: structure-of-arrays columns of stride
+/// [`LANES`], as the block methods of the model write them.
+#[derive(Debug, Clone)]
+struct ModelIo {
+    /// `x`, `f(t_k, x)`, `∂f/∂x`, `x̂⁻`: `m`, `m`, `m²`, `m` columns.
+    drift: Vec<f64>,
+    /// `l`, `∂l/∂x`, `V`, `∇V`, `∇²V` at `x̂⁻`: `n`, `n m`, 1, `n`, `n²` columns.
+    potential: Vec<f64>,
+}
+
+/// Scratch of one chunk: the model's columns, the Riccati intermediates (lane arrays)
+/// and the lanes' failure codes.
+#[derive(Debug, Clone)]
+pub(super) struct ChunkLanes {
+    io: ModelIo,
+    /// `P` on entry, `P⁺` on exit (`m × m`).
+    p: Vec<Lane>,
+    /// `x̂⁺` after [`riccati_lanes`].
+    xu: Vec<Lane>,
+    /// The control `u` (`p`).
+    u: Vec<Lane>,
+    /// The draw's normals (`m`) and the drawn state.
+    eps: Vec<Lane>,
+    x: Vec<Lane>,
+    f: Vec<Lane>,
+    pp: Vec<Lane>,
+    tmp: Vec<Lane>,
+    tmp2: Vec<Lane>,
+    h: Vec<Lane>,
+    w: Vec<Lane>,
+    sig: Vec<Lane>,
+    s: Vec<Lane>,
+    kt: Vec<Lane>,
+    nu: Vec<Lane>,
+    delta: Vec<Lane>,
+    a: Vec<Lane>,
+    pub(super) code: [u64; LANES],
+}
+
+impl ChunkLanes {
+    pub(super) fn new(m: usize, n: usize, p: usize) -> Self {
+        let v = |k: usize| vec![ZERO; k];
+        let mx = m.max(n);
+        ChunkLanes {
+            io: ModelIo {
+                drift: vec![0.0; (3 * m + m * m) * LANES],
+                potential: vec![0.0; (2 * n + n * m + 1 + n * n) * LANES],
+            },
+            p: v(m * m),
+            xu: v(m),
+            u: v(p),
+            eps: v(m),
+            x: v(m),
+            f: v(m * m),
+            pp: v(m * m),
+            tmp: v(mx * mx),
+            tmp2: v(n * m),
+            h: v(n * m),
+            w: v(n * n),
+            sig: v(n * n),
+            s: v(n * n),
+            kt: v(n * m),
+            nu: v(n),
+            delta: v(m),
+            a: v(m * m),
+            code: [0; LANES],
+        }
+    }
+}
+
+/// A flat column buffer as lane arrays.
+#[inline(always)]
+fn lanes(flat: &[f64]) -> &[Lane] {
+    flat.as_chunks::<LANES>().0
+}
+
+#[inline(always)]
+fn lanes_mut(flat: &mut [f64]) -> &mut [Lane] {
+    flat.as_chunks_mut::<LANES>().0
+}
+
+/// Splits the first `cols` columns off `rest`.
+#[inline(always)]
+fn take<'a>(rest: &mut &'a mut [f64], cols: usize) -> &'a mut [f64] {
+    let (head, tail) = std::mem::take(rest).split_at_mut(cols * LANES);
+    *rest = tail;
+    head
+}
+
+/// Sets `code` to `fail` on the lanes that are `bad` and have no earlier failure.
+#[inline(always)]
+fn fail(code: &mut [u64; LANES], bad: [bool; LANES], fail: u64) {
+    for l in 0..LANES {
+        code[l] = if code[l] == 0 && bad[l] {
+            fail
+        } else {
+            code[l]
+        };
+    }
+}
+
+/// The lanes where any of `v` is not finite.
+#[inline(always)]
+fn not_finite(v: &[Lane]) -> [bool; LANES] {
+    let mut bad = [false; LANES];
+    for e in v {
+        for l in 0..LANES {
+            bad[l] |= !e[l].is_finite();
+        }
+    }
+    bad
+}
+
+/// A scratch vector of at least `R C` lane arrays as an `R × C` matrix of them.
+#[inline(always)]
+fn mat<const R: usize, const C: usize>(v: &[Lane]) -> &[[Lane; C]; R] {
+    v[..R * C]
+        .as_chunks::<C>()
+        .0
+        .try_into()
+        .expect("R × C entries")
+}
+
+#[inline(always)]
+fn mat_mut<const R: usize, const C: usize>(v: &mut [Lane]) -> &mut [[Lane; C]; R] {
+    v[..R * C]
+        .as_chunks_mut::<C>()
+        .0
+        .try_into()
+        .expect("R × C entries")
+}
+
+/// `c = a b`, `a` `R × S`, `b` `S × T` ([`crate::kernels::mul`] lane-wise).
+#[inline(always)]
+fn mul<const R: usize, const S: usize, const T: usize>(
+    a: &[[Lane; S]; R],
+    b: &[[Lane; T]; S],
+    c: &mut [[Lane; T]; R],
+) {
+    for i in 0..R {
+        for j in 0..T {
+            let mut acc = ZERO;
+            for k in 0..S {
+                let (x, y) = (&a[i][k], &b[k][j]);
+                for l in 0..LANES {
+                    acc[l] += x[l] * y[l];
+                }
+            }
+            c[i][j] = acc;
+        }
+    }
+}
+
+/// `c = a bᵀ`, `a` `R × S`, `b` `T × S` ([`crate::kernels::mul_t`] lane-wise).
+#[inline(always)]
+fn mul_t<const R: usize, const S: usize, const T: usize>(
+    a: &[[Lane; S]; R],
+    b: &[[Lane; S]; T],
+    c: &mut [[Lane; T]; R],
+) {
+    for i in 0..R {
+        for j in 0..T {
+            let mut acc = ZERO;
+            for k in 0..S {
+                let (x, y) = (&a[i][k], &b[j][k]);
+                for l in 0..LANES {
+                    acc[l] += x[l] * y[l];
+                }
+            }
+            c[i][j] = acc;
+        }
+    }
+}
+
+/// `c = aᵀ b` with `a` `S × R` and `b` `S × T`, the sum over `S` in order.
+#[inline(always)]
+fn t_mul<const R: usize, const S: usize, const T: usize>(
+    a: &[[Lane; R]; S],
+    b: &[[Lane; T]; S],
+    c: &mut [[Lane; T]; R],
+) {
+    for i in 0..R {
+        for j in 0..T {
+            let mut acc = ZERO;
+            for r in 0..S {
+                let (x, y) = (&a[r][i], &b[r][j]);
+                for l in 0..LANES {
+                    acc[l] += x[l] * y[l];
+                }
+            }
+            c[i][j] = acc;
+        }
+    }
+}
+
+/// In-place lower Cholesky factor of every lane's `N × N` matrix
+/// ([`cito_model::dense::cholesky_in_place`] lane-wise); the lanes with a pivot that
+/// is not positive and finite become `bad` (their values are then meaningless).
+#[inline(always)]
+fn cholesky<const N: usize>(a: &mut [[Lane; N]; N]) -> [bool; LANES] {
+    let mut bad = [false; LANES];
+    for j in 0..N {
+        let mut d = a[j][j];
+        for k in 0..j {
+            let r = a[j][k];
+            for l in 0..LANES {
+                d[l] -= r[l] * r[l];
+            }
+        }
+        for l in 0..LANES {
+            bad[l] |= d[l].is_nan() | (d[l] <= 0.0) | d[l].is_infinite();
+            d[l] = d[l].sqrt();
+        }
+        a[j][j] = d;
+        for i in (j + 1)..N {
+            let mut s = a[i][j];
+            for k in 0..j {
+                let (x, y) = (a[i][k], a[j][k]);
+                for l in 0..LANES {
+                    s[l] -= x[l] * y[l];
+                }
+            }
+            for l in 0..LANES {
+                s[l] /= d[l];
+            }
+            a[i][j] = s;
+        }
+        for i in 0..j {
+            a[i][j] = ZERO;
+        }
+    }
+    bad
+}
+
+/// Solves `(L Lᵀ) X = B` in place for `B` `N × T` ([`crate::kernels::cholesky_solve`]
+/// lane-wise).
+#[inline(always)]
+fn cholesky_solve<const N: usize, const T: usize>(chol: &[[Lane; N]; N], b: &mut [[Lane; T]; N]) {
+    for col in 0..T {
+        for i in 0..N {
+            let mut s = b[i][col];
+            for k in 0..i {
+                let (x, y) = (chol[i][k], b[k][col]);
+                for l in 0..LANES {
+                    s[l] -= x[l] * y[l];
+                }
+            }
+            let d = chol[i][i];
+            for l in 0..LANES {
+                s[l] /= d[l];
+            }
+            b[i][col] = s;
+        }
+        for i in (0..N).rev() {
+            let mut s = b[i][col];
+            for k in (i + 1)..N {
+                let (x, y) = (chol[k][i], b[k][col]);
+                for l in 0..LANES {
+                    s[l] -= x[l] * y[l];
+                }
+            }
+            let d = chol[i][i];
+            for l in 0..LANES {
+                s[l] /= d[l];
+            }
+            b[i][col] = s;
+        }
+    }
+}
+
+/// The Riccati algebra of one chunk after the model calls (the prediction from
+/// `sc.io.drift` and `sc.p`, the update from the linearisation in `sc.io.potential`),
+/// then the draw `x ← x̂⁺ + chol(P⁺) ε`: leaves `x̂⁺`, `P⁺`, `u` and the drawn `x`
+/// in the scratch and each lane's failure code in `sc.code`.
+#[inline(never)]
+fn riccati_lanes<const M: usize, const N: usize>(c: &LaneConsts, sc: &mut ChunkLanes) {
+    let dt = c.dt;
+    let mut code = [0u64; LANES];
+    // The drift's columns: x and f (not needed here), ∂f/∂x, x̂⁻.
+    let io_d = &lanes(&sc.io.drift)[2 * M..];
+    let jac = mat::<M, M>(io_d);
+    let xm = mat::<1, M>(&io_d[M * M..]);
+    let io_p = lanes(&sc.io.potential);
+    let l_res = mat::<1, N>(io_p);
+    let dl = mat::<N, M>(&io_p[N..]);
+    let v = io_p[N + N * M];
+    let g = mat::<N, 1>(&io_p[N + N * M + 1..]);
+    let w_in = mat::<N, N>(&io_p[2 * N + N * M + 1..]);
+    let xu = mat_mut::<1, M>(&mut sc.xu);
+    let f = mat_mut::<M, M>(&mut sc.f);
+    let p = mat_mut::<M, M>(&mut sc.p);
+    let pp = mat_mut::<M, M>(&mut sc.pp);
+    let tmp = mat_mut::<M, M>(&mut sc.tmp);
+    let hp = mat_mut::<N, M>(&mut sc.tmp2);
+    let h = mat_mut::<N, M>(&mut sc.h);
+    let w = mat_mut::<N, N>(&mut sc.w);
+    let sig = mat_mut::<N, N>(&mut sc.sig);
+    let s = mat_mut::<N, N>(&mut sc.s);
+    let kt = mat_mut::<N, M>(&mut sc.kt);
+    let nu = mat_mut::<N, 1>(&mut sc.nu);
+    let delta = mat_mut::<1, M>(&mut sc.delta);
+    let a = mat_mut::<M, M>(&mut sc.a);
+    let x = mat_mut::<1, M>(&mut sc.x);
+    let eps = mat::<1, M>(&sc.eps);
+    // Prediction: x̂⁻ is xm (computed before the potential's call); F = I + J Δt.
+    xu[0] = xm[0];
+    for i in 0..M {
+        for j in 0..M {
+            let diag = if i == j { 1.0 } else { 0.0 };
+            for l in 0..LANES {
+                f[i][j][l] = diag + jac[i][j][l] * dt;
+            }
+        }
+    }
+    mul::<M, M, M>(f, p, tmp);
+    mul_t::<M, M, M>(tmp, f, pp);
+    for i in 0..M {
+        for j in 0..M {
+            let q = c.qdt[i * M + j];
+            for l in 0..LANES {
+                pp[i][j][l] += q;
+            }
+        }
+    }
+    // The linearisation's checks, in the per-path kernel's order.
+    fail(&mut code, not_finite(&l_res[0]), CODE_NON_FINITE);
+    fail(&mut code, v.map(f64::is_nan), CODE_NON_FINITE);
+    fail(&mut code, v.map(f64::is_infinite), CODE_DOMAIN);
+    for r in 0..N {
+        for j in 0..M {
+            for l in 0..LANES {
+                h[r][j][l] = -dl[r][j][l];
+            }
+        }
+    }
+    // Σ_ν = W⁻¹.
+    *w = *w_in;
+    let bad = cholesky::<N>(w);
+    fail(&mut code, bad, CODE_NOT_PD);
+    for i in 0..N {
+        for j in 0..N {
+            sig[i][j] = [if i == j { 1.0 } else { 0.0 }; LANES];
+        }
+    }
+    cholesky_solve::<N, N>(w, sig);
+    // S = Σ_ν/Δt + H P⁻ Hᵀ, with hp = H P⁻ (N × M).
+    mul::<N, M, M>(h, pp, hp);
+    mul_t::<N, M, N>(hp, h, s);
+    for i in 0..N {
+        for j in 0..N {
+            for l in 0..LANES {
+                s[i][j][l] += sig[i][j][l] / dt;
+            }
+        }
+    }
+    let bad = cholesky::<N>(s);
+    fail(&mut code, bad, CODE_NOT_PD);
+    // Kᵀ = S⁻¹ H P⁻ (N × M).
+    *kt = *hp;
+    cholesky_solve::<N, M>(s, kt);
+    // ν = Σ_ν g; δ = K ν; u = G δ; x̂⁺ = x̂⁻ + δ.
+    mul::<N, N, 1>(sig, g, nu);
+    for i in 0..M {
+        let mut acc = ZERO;
+        for r in 0..N {
+            let (x, y) = (kt[r][i], nu[r][0]);
+            for l in 0..LANES {
+                acc[l] += x[l] * y[l];
+            }
+        }
+        delta[0][i] = acc;
+    }
+    for i in 0..c.p {
+        let mut acc = ZERO;
+        for k in 0..M {
+            let gk = c.g[i * M + k];
+            for l in 0..LANES {
+                acc[l] += gk * delta[0][k][l];
+            }
+        }
+        sc.u[i] = acc;
+    }
+    for i in 0..M {
+        for l in 0..LANES {
+            xu[0][i][l] += delta[0][i][l];
+        }
+    }
+    // A = I − K H;  P⁺ = A P⁻ Aᵀ + K (Σ_ν/Δt) Kᵀ.
+    t_mul::<M, N, M>(kt, h, a);
+    for i in 0..M {
+        for j in 0..M {
+            let diag = if i == j { 1.0 } else { 0.0 };
+            for l in 0..LANES {
+                a[i][j][l] = diag - a[i][j][l];
+            }
+        }
+    }
+    mul::<M, M, M>(a, pp, tmp);
+    mul_t::<M, M, M>(tmp, a, p);
+    // hp = Σ_ν Kᵀ (N × M), then Σ_r Kᵀ[r, i] hp[r, j] into a.
+    mul::<N, N, M>(sig, kt, hp);
+    t_mul::<M, N, M>(kt, hp, a);
+    for i in 0..M {
+        for j in 0..M {
+            for l in 0..LANES {
+                p[i][j][l] += a[i][j][l] / dt;
+            }
+        }
+    }
+    for i in 0..M {
+        for j in 0..i {
+            let (lo, up) = (p[i][j], p[j][i]);
+            let mut v = ZERO;
+            for l in 0..LANES {
+                v[l] = 0.5 * (lo[l] + up[l]);
+            }
+            p[i][j] = v;
+            p[j][i] = v;
+        }
+    }
+    let mut bad = not_finite(&xu[0]);
+    let bu = not_finite(&sc.u[..c.p]);
+    for row in p.iter() {
+        let br = not_finite(row);
+        for l in 0..LANES {
+            bad[l] |= br[l];
+        }
+    }
+    for l in 0..LANES {
+        bad[l] |= bu[l];
+    }
+    fail(&mut code, bad, CODE_NON_FINITE);
+    // The draw x ← x̂⁺ + chol(P⁺) ε (`add_lower_times` with scale 1, lane-wise).
+    *a = *p;
+    let bad = cholesky::<M>(a);
+    fail(&mut code, bad, CODE_NOT_PD);
+    x[0] = xu[0];
+    for r in 0..M {
+        for j in 0..=r {
+            let (coef, e) = (a[r][j], eps[0][j]);
+            for l in 0..LANES {
+                let a = coef[l] * 1.0;
+                x[0][r][l] = if a != 0.0 {
+                    x[0][r][l] + a * e[l]
+                } else {
+                    x[0][r][l]
+                };
+            }
+        }
+    }
+    fail(&mut code, not_finite(&x[0]), CODE_NON_FINITE);
+    sc.code = code;
+}
+
+/// The model calls of one chunk whose states are in `sc.io.drift` (the first `m`
+/// columns): the drift with its Jacobian at `x`, `x̂⁻ = x + f Δt`, and the
+/// potential's linearisation at `x̂⁻`.
+pub(super) fn model_calls<Mo: Model>(
+    model: &Mo,
+    pot: &Mo::Potential,
+    k: usize,
+    m: usize,
+    sc: &mut ChunkLanes,
+) {
+    let spec = model.spec();
+    let (dt, n) = (spec.dt, pot.residual_dim());
+    let mut rest = &mut sc.io.drift[..];
+    let x = take(&mut rest, m);
+    let f = take(&mut rest, m);
+    let jac = take(&mut rest, m * m);
+    let xm = take(&mut rest, m);
+    model
+        .drift()
+        .eval_jacobian_block(spec.time(k), x, LANES, f, jac);
+    for ((xm, x), f) in xm.iter_mut().zip(&*x).zip(&*f) {
+        *xm = x + f * dt;
+    }
+    let mut rest = &mut sc.io.potential[..];
+    let l = take(&mut rest, n);
+    let dl = take(&mut rest, n * m);
+    let v = take(&mut rest, 1);
+    let g = take(&mut rest, n);
+    let w = take(&mut rest, n * n);
+    pot.linearize_block(
+        spec.at(k + 1),
+        m,
+        xm,
+        LANES,
+        LinearizationMut { l, dl, v, g, w },
+    );
+}
+
+impl ClosedLoopBlock {
+    /// [`step`](ClosedLoopBlock::step) for `m = M`, `n = N` (any `p`): chunk by chunk,
+    /// the model calls (`calls`, [`model_calls`] for the model) and [`riccati_lanes`].
+    /// The last chunk is padded with copies of its first path, whose results are
+    /// dropped. Generic in the dimensions only: the model comes in through `calls`.
+    pub(super) fn step_lanes<const M: usize, const N: usize>(
+        &mut self,
+        consts: &LaneConsts,
+        calls: &mut dyn FnMut(&mut ChunkLanes),
+        k: usize,
+        strict: bool,
+    ) -> Result<(), SampleError> {
+        let (p, nb) = (self.p, self.range.n);
+        self.normals.fill(M, &mut self.eps);
+        let mut sc = self.lanes.take().expect("lane scratch");
+        let mut c0 = 0;
+        while c0 < nb {
+            let len = LANES.min(nb - c0);
+            let src = |l: usize| c0 + if l < len { l } else { 0 };
+            {
+                let x = lanes_mut(&mut sc.io.drift);
+                for a in 0..M {
+                    for l in 0..LANES {
+                        x[a][l] = self.x[a * nb + src(l)];
+                        sc.eps[a][l] = self.eps[a * nb + src(l)];
+                    }
+                    for b in a..M {
+                        let col = &self.cov[packed_index(a, b, M) * nb..][..nb];
+                        let mut e = ZERO;
+                        for l in 0..LANES {
+                            e[l] = col[src(l)];
+                        }
+                        sc.p[a * M + b] = e;
+                        sc.p[b * M + a] = e;
+                    }
+                }
+            }
+            calls(&mut sc);
+            riccati_lanes::<M, N>(consts, &mut sc);
+            for l in 0..len {
+                let path = c0 + l;
+                if !self.live[path] {
+                    continue;
+                }
+                let cd = sc.code[l];
+                if cd != 0 {
+                    self.live[path] = false;
+                    self.n_failed += 1;
+                    if strict {
+                        self.lanes = Some(sc);
+                        return Err(SampleError::PathFailed {
+                            step: k + 1,
+                            path: self.range.first_path + path as u64,
+                            kind: failure_kind(cd),
+                        });
+                    }
+                    continue;
+                }
+                for a in 0..M {
+                    self.x[a * nb + path] = sc.x[a][l];
+                    for b in a..M {
+                        self.cov[packed_index(a, b, M) * nb + path] = sc.p[a * M + b][l];
+                    }
+                }
+                for q in 0..p {
+                    self.u[q * nb + path] = sc.u[q][l];
+                }
+            }
+            c0 += len;
+        }
+        self.lanes = Some(sc);
+        Ok(())
+    }
+}
+
+/// `x̂⁺`, `P⁺` (`m × m`) and `u` of one path.
+pub(super) type SingleLanes = (Vec<f64>, Vec<f64>, Vec<f64>);
+
+/// One noise-free update of a single path through [`riccati_lanes`] (the test hook
+/// behind [`ClosedLoopBlock::update_single`]) from `x` and `p` (`m × m`): `x̂⁺`, `P⁺`
+/// and `u`, or the lane's failure code.
+pub(super) fn update_single_lanes<const M: usize, const N: usize>(
+    consts: &LaneConsts,
+    calls: &mut dyn FnMut(&mut ChunkLanes),
+    x: &[f64],
+    p: &[f64],
+) -> Result<SingleLanes, crate::FailureKind> {
+    let mut sc = ChunkLanes::new(M, N, consts.p);
+    {
+        let xs = lanes_mut(&mut sc.io.drift);
+        for a in 0..M {
+            xs[a] = [x[a]; LANES];
+            for b in 0..M {
+                sc.p[a * M + b] = [p[a * M + b]; LANES];
+            }
+        }
+    }
+    calls(&mut sc);
+    riccati_lanes::<M, N>(consts, &mut sc);
+    match sc.code[0] {
+        0 => Ok((
+            sc.xu.iter().map(|v| v[0]).collect(),
+            sc.p.iter().map(|v| v[0]).collect(),
+            sc.u.iter().map(|v| v[0]).collect(),
+        )),
+        cd => Err(failure_kind(cd)),
+    }
+}
