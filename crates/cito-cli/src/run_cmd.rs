@@ -2,7 +2,9 @@
 
 use anyhow::{Context, Result, bail};
 use cito_engine::SamplerInfo;
-use cito_engine::{EngineError, PathRecord, Progress, RunConfig, RunOutput, StepSummary};
+use cito_engine::{
+    EngineError, PathRecord, Progress, RunConfig, RunOutput, StatsLevel, StepSummary,
+};
 use cito_io::Table;
 use cito_io::schema;
 use cito_model::{Model, ModelVisitor, Scenario};
@@ -40,6 +42,12 @@ pub(crate) struct RunArgs {
     /// Bins per coordinate of --quantiles (a quantile is exact to 1.5·span/bins).
     #[arg(long, default_value_t = 100, requires = "quantiles")]
     quantile_bins: usize,
+    /// Second moments per step: full (every cov_<a>_<b>), diag (only the variances
+    /// cov_<a>_<a>) or mean (no cov_ column); the values kept are those of full.
+    /// Default: full when the state dimension m ≤ 40, diag above; the control
+    /// statistics (u_cov_) likewise by the control dimension.
+    #[arg(long, value_name = "full|diag|mean")]
+    stats: Option<StatsLevel>,
     /// Output statistics (Parquet, written atomically).
     #[arg(long)]
     out: PathBuf,
@@ -124,6 +132,13 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
         }
     }
     let scenario = crate::load_scenario(&args.scenario, args.engine.steps)?;
+    let (stats, control_stats) = match args.stats {
+        Some(level) => (level, level),
+        None => (
+            StatsLevel::default_for(scenario.spec.state_names.len()),
+            StatsLevel::default_for(scenario.spec.control_names.len()),
+        ),
+    };
     let cfg = RunConfig {
         sampler: args.sampler,
         paths: args.paths,
@@ -140,6 +155,8 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
             0
         },
         every: usize::try_from(args.paths_every).unwrap_or(usize::MAX),
+        stats,
+        control_stats,
     };
     let steps = scenario.spec.steps as u64;
     let bar = crate::progress::Bar::new(args.paths.saturating_mul(steps), "cito run");
@@ -203,7 +220,25 @@ pub(crate) fn ensemble_metadata(scenario: &Scenario, cfg: &RunConfig) -> Vec<(St
         (meta::STRICT.into(), cfg.strict.to_string()),
     ]);
     meta.extend(cito_engine::registry::options_metadata(cfg));
+    // Written only for reduced statistics, so a full run's file keeps its bytes; a
+    // reader takes a missing key for `full`.
+    if cfg.stats != StatsLevel::Full {
+        meta.push((meta::STATS.into(), cfg.stats.name().into()));
+    }
+    if cfg.control_stats != cfg.stats {
+        meta.push((meta::CONTROL_STATS.into(), cfg.control_stats.name().into()));
+    }
     meta
+}
+
+/// The schema's name of a level of statistics (which `cov_` columns a table has).
+fn schema_stats(level: StatsLevel) -> cito_io::schema::ensemble::Stats {
+    use cito_io::schema::ensemble::Stats;
+    match level {
+        StatsLevel::Full => Stats::Full,
+        StatsLevel::Diag => Stats::Diag,
+        StatsLevel::Mean => Stats::Mean,
+    }
 }
 
 /// Per step, per state, the quantiles at `cito_engine::QUANTILE_LEVELS`.
@@ -218,7 +253,9 @@ fn quantile_rows(collected: &[Option<MarginalHistogram>]) -> Vec<Vec<[Option<f64
 }
 
 /// The statistics table: the columns of `cito_io::schema::ensemble` (README,
-/// "Ensemble statistics"), filled from the per-step summaries.
+/// "Ensemble statistics") that `cfg.stats` and `cfg.control_stats` keep, filled from
+/// the per-step summaries (the variances from their `var`, which at the full level is
+/// the covariance's diagonal).
 pub(crate) fn stats_table(
     scenario: &Scenario,
     cfg: &RunConfig,
@@ -231,11 +268,18 @@ pub(crate) fn stats_table(
     let (m, p) = (spec.state_names.len(), spec.control_names.len());
     let closed = cfg.sampler.control;
     let opt = |f: &dyn Fn(&StepSummary) -> Option<f64>| D::opt_f64s(steps.iter().map(f));
-    let columns = ensemble::columns(&spec.state_names, &spec.control_names, quantiles.is_some());
+    let columns = ensemble::columns_with(
+        &spec.state_names,
+        &spec.control_names,
+        quantiles.is_some(),
+        schema_stats(cfg.stats),
+        schema_stats(cfg.control_stats),
+    );
     cito_io::schema::build(&columns, |col| match *col {
         Col::Step => D::u64s(steps.iter().map(|s| s.step as u64)),
         Col::T => D::f64s(steps.iter().map(|s| s.t)),
         Col::Mean(c) => opt(&|s| s.mean.as_ref().map(|v| v[c])),
+        Col::Cov(i, j) if i == j => opt(&|s| s.var.as_ref().map(|v| v[i])),
         Col::Cov(i, j) => opt(&|s| s.cov.as_ref().map(|v| v[i * m + j])),
         Col::NPaths => D::u64s(steps.iter().map(|s| s.n_paths)),
         Col::NFailed => D::u64s(steps.iter().map(|s| s.n_failed)),
@@ -244,6 +288,7 @@ pub(crate) fn stats_table(
         Col::LogZStep => opt(&|s| s.log_z_step),
         Col::LogZ => opt(&|s| s.log_z),
         Col::UMean(c) => opt(&|s| s.u_mean.as_ref().filter(|_| closed).map(|v| v[c])),
+        Col::UCov(i, j) if i == j => opt(&|s| s.u_var.as_ref().map(|v| v[i])),
         Col::UCov(i, j) => opt(&|s| s.u_cov.as_ref().map(|v| v[i * p + j])),
         Col::Quantile(l, c) => {
             let q = quantiles.expect("quantile columns only with quantiles");

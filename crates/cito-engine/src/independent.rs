@@ -59,7 +59,7 @@ pub(crate) fn run<M: Model, S: Sampler<M>, C: Collector>(
     let spec = model.spec();
     let steps = spec.steps;
     let ranges = block_ranges(cfg);
-    let both = (moments_of(model, sampler.info()), collector);
+    let both = (moments_of(model, sampler.info(), cfg), collector);
     let mut total: Vec<_> = (0..=steps).map(|k| both.empty(k)).collect();
     let mut paths: Option<PathRecord> = None;
     // Waves of blocks: results are merged strictly in block order, so the wave size

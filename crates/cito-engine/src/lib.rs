@@ -50,6 +50,7 @@ pub use summary::StepSummary;
 use cito_model::Model;
 use cito_samplers::SampleError;
 use cito_stats::Resampler;
+pub use cito_stats::StatsLevel;
 
 /// What to run.
 #[derive(Debug, Clone, PartialEq)]
@@ -77,10 +78,18 @@ pub struct RunConfig {
     pub keep_paths: u64,
     /// …every `every` steps (and the last step).
     pub every: usize,
+    /// The second moments of the states kept per step: full covariances, their
+    /// diagonals or none ([`StatsLevel`]). A lower level skips the work of the entries
+    /// it drops; the values it keeps are the full level's bits. `cito run` defaults to
+    /// [`StatsLevel::default_for`] the state dimension (full up to 40, diag above).
+    pub stats: StatsLevel,
+    /// The same for the control inputs (closed-loop); `cito run` defaults to
+    /// [`StatsLevel::default_for`] the control dimension.
+    pub control_stats: StatsLevel,
 }
 
 impl RunConfig {
-    /// Defaults: block 4096, threshold 0.5, systematic resampling.
+    /// Defaults: block 4096, threshold 0.5, systematic resampling, full statistics.
     pub fn new(sampler: &'static SamplerInfo, paths: u64, seed: u64) -> Self {
         RunConfig {
             sampler,
@@ -94,6 +103,8 @@ impl RunConfig {
             closed_loop_covariance: Covariance::PerPath,
             keep_paths: 0,
             every: 1,
+            stats: StatsLevel::Full,
+            control_stats: StatsLevel::Full,
         }
     }
 
@@ -232,12 +243,14 @@ pub fn quantile_collector<M: Model>(
     Quantiles::from_pilot(&out.collected, bins).map_err(EngineError::Config)
 }
 
-/// The default collector of a sampler on a model.
-pub(crate) fn moments_of<M: Model>(model: &M, info: &SamplerInfo) -> Moments {
+/// The default collector of a sampler on a model, keeping the statistics of `cfg`.
+pub(crate) fn moments_of<M: Model>(model: &M, info: &SamplerInfo, cfg: &RunConfig) -> Moments {
     let spec = model.spec();
     Moments {
         m: spec.dim(),
         control: info.control.then(|| spec.control_dim()),
+        stats: cfg.stats,
+        control_stats: cfg.control_stats,
     }
 }
 

@@ -124,7 +124,7 @@ pub(crate) fn run<M: Model, S: Sampler<M>, C: Collector>(
         .iter()
         .map(|r| PathRecord::for_block(cfg, *r, m, None, true))
         .collect();
-    let both = (moments_of(model, sampler.info()), collector);
+    let both = (moments_of(model, sampler.info(), cfg), collector);
     let systematic = cfg.resampler == Resampler::Systematic;
     let mut ws = Workspace {
         w: vec![0.0; if systematic { 0 } else { n_total }],

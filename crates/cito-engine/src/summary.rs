@@ -1,6 +1,7 @@
 //! Finished per-step statistics.
 
 use crate::StepStats;
+use cito_stats::{StatsLevel, WeightedMoments};
 
 /// The ensemble statistics of one step, ready to be written. Every value that could
 /// not be estimated (no live path, fewer than two, `ESS ≤ 1`) is `None`, never NaN.
@@ -12,8 +13,13 @@ pub struct StepSummary {
     pub t: f64,
     /// (Weighted) mean of the live paths.
     pub mean: Option<Vec<f64>>,
-    /// (Weighted) covariance, `m × m` row-major.
+    /// (Weighted) covariance, `m × m` row-major (`None` unless the run kept full
+    /// statistics, `RunConfig::stats`).
     pub cov: Option<Vec<f64>>,
+    /// The variances (the covariance's diagonal): at level full `cov`'s diagonal
+    /// (`None` exactly when `cov` is), at level diag the variances kept, at level mean
+    /// `None`.
+    pub var: Option<Vec<f64>>,
     /// Live paths (positive weight).
     pub n_paths: u64,
     /// Failed paths (see the samplers).
@@ -28,12 +34,30 @@ pub struct StepSummary {
     pub log_z: Option<f64>,
     /// Closed-loop: mean of the control input of the step into `k`.
     pub u_mean: Option<Vec<f64>>,
-    /// Closed-loop: its covariance (`p × p`).
+    /// Closed-loop: its covariance (`p × p`; `None` unless the run kept full control
+    /// statistics, `RunConfig::control_stats`).
     pub u_cov: Option<Vec<f64>>,
+    /// Closed-loop: its variances, as [`var`](Self::var) is to `cov`.
+    pub u_var: Option<Vec<f64>>,
 }
 
 fn finite(v: Option<Vec<f64>>) -> Option<Vec<f64>> {
     v.filter(|v| v.iter().all(|x| x.is_finite()))
+}
+
+/// The finite covariance (full level) and the finite variances (full and diag levels)
+/// of `w`.
+fn second_moments(w: &WeightedMoments) -> (Option<Vec<f64>>, Option<Vec<f64>>) {
+    match w.level() {
+        StatsLevel::Full => {
+            let cov = finite(w.covariance());
+            let m = w.dim();
+            let var = cov.as_ref().map(|c| (0..m).map(|i| c[i * m + i]).collect());
+            (cov, var)
+        }
+        StatsLevel::Diag => (None, finite(w.variance())),
+        StatsLevel::Mean => (None, None),
+    }
 }
 
 impl StepSummary {
@@ -48,15 +72,17 @@ impl StepSummary {
     ) -> Self {
         let n_paths = s.x.count();
         let mean = (n_paths > 0).then(|| s.x.mean());
-        let (u_mean, u_cov) = match &s.u {
-            Some(u) if u.count() > 0 => (finite(Some(u.mean())), finite(u.covariance())),
-            _ => (None, None),
+        let (u_mean, (u_cov, u_var)) = match &s.u {
+            Some(u) if u.count() > 0 => (finite(Some(u.mean())), second_moments(u)),
+            _ => (None, (None, None)),
         };
+        let (cov, var) = second_moments(&s.x);
         StepSummary {
             step,
             t,
             mean: finite(mean),
-            cov: finite(s.x.covariance()),
+            cov,
+            var,
             n_paths,
             n_failed: s.n_failed,
             ess: if n_paths > 0 { s.x.ess() } else { 0.0 },
@@ -65,6 +91,7 @@ impl StepSummary {
             log_z: log_z.filter(|v| v.is_finite()),
             u_mean,
             u_cov,
+            u_var,
         }
     }
 }

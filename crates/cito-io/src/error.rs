@@ -169,6 +169,24 @@ pub enum IoError {
         available: Vec<String>,
     },
 
+    /// A covariance column an ensemble table leaves out by its level of statistics
+    /// (`cito run --stats diag` or `mean`, metadata `cito.stats`).
+    #[error(
+        "no column '{column}' in {}: the run kept `{stats}` statistics ({key} = {stats}), \
+         which leave it out; rerun `cito run` with `--stats full`",
+        path.display()
+    )]
+    OmittedByStats {
+        /// The file being read.
+        path: PathBuf,
+        /// The requested name.
+        column: String,
+        /// The metadata key of the level (`cito.stats` or `cito.control_stats`).
+        key: &'static str,
+        /// The level: `diag` or `mean`.
+        stats: &'static str,
+    },
+
     /// A null value was found where a number (or a non-nullable value) is required.
     #[error("null value in column '{column}' at row {row} of {}", path.display())]
     NullValue {
@@ -298,6 +316,7 @@ impl IoError {
             | IoError::WrongType { path, .. }
             | IoError::NegativeValue { path, .. }
             | IoError::MissingColumn { path, .. }
+            | IoError::OmittedByStats { path, .. }
             | IoError::NullValue { path, .. }
             | IoError::CsvValue { path, .. }
             | IoError::CsvFieldCount { path, .. }

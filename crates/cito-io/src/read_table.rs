@@ -20,7 +20,8 @@ use arrow::datatypes::{
 
 use crate::error::IoError;
 use crate::parquet_io::{footer_metadata, guard_panics, open_builder};
-use crate::schema::KIND_KEY;
+use crate::schema::ensemble::{self, Stats};
+use crate::schema::{KIND_KEY, TableKind, meta};
 use crate::table::{ColumnData, Table};
 
 /// What [`ReadTable::u64_column`] accepts.
@@ -157,11 +158,38 @@ impl ReadTable {
     }
 
     fn get(&self, name: &str) -> Result<&ReadColumn, IoError> {
-        self.find(name).ok_or_else(|| IoError::MissingColumn {
-            path: self.path.clone(),
-            column: name.to_string(),
-            available: self.columns.iter().map(|c| c.name.clone()).collect(),
+        self.find(name).ok_or_else(|| {
+            if let Some((key, stats)) = self.omitted_by_stats(name) {
+                return IoError::OmittedByStats {
+                    path: self.path.clone(),
+                    column: name.to_string(),
+                    key,
+                    stats: stats.name(),
+                };
+            }
+            IoError::MissingColumn {
+                path: self.path.clone(),
+                column: name.to_string(),
+                available: self.columns.iter().map(|c| c.name.clone()).collect(),
+            }
         })
+    }
+
+    /// For an ensemble table of reduced statistics (`cito.stats` = `diag` or `mean`,
+    /// `cito.control_stats` for the `u_cov_` columns) that leaves out the covariance
+    /// column `name`: the metadata key and the level.
+    pub fn omitted_by_stats(&self, name: &str) -> Option<(&'static str, Stats)> {
+        if self.kind() != Some(TableKind::Ensemble.name()) || self.has_column(name) {
+            return None;
+        }
+        let level = |key: &'static str| Some((key, Stats::from_name(self.meta(key)?)?));
+        let (prefix, found) = if name.starts_with(ensemble::U_COV_PREFIX) {
+            let found = level(meta::CONTROL_STATS).or_else(|| level(meta::STATS));
+            (ensemble::U_COV_PREFIX, found)
+        } else {
+            (ensemble::COV_PREFIX, level(meta::STATS))
+        };
+        found.filter(|&(_, s)| s.omits(prefix, name))
     }
 
     fn wrong_type(&self, col: &ReadColumn, expected: &'static str) -> IoError {
@@ -585,6 +613,59 @@ mod tests {
         assert_eq!(m.u64_column("step").unwrap(), [0, 1]);
         assert_eq!(m.opt_f64_column("m").unwrap(), [None, Some(2.0)]);
         assert_eq!(m.num_rows(), 2);
+    }
+
+    #[test]
+    fn columns_left_out_by_the_stats_level_are_named_as_such() {
+        let p = Path::new("e.parquet");
+        let mut t = Table::new();
+        t.push_opt_f64("cov_x1_x1", vec![Some(1.0)]);
+        t.push_opt_f64("u_cov_a_a", vec![Some(1.0)]);
+        t.push_opt_f64("u_cov_a_b", vec![Some(1.0)]);
+        let m = |kv: &[(&str, &str)]| -> Vec<(String, String)> {
+            kv.iter()
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .collect()
+        };
+        let kind = ("cito.kind", "ensemble");
+        let diag = ReadTable::from_table(
+            p,
+            &t,
+            &m(&[kind, ("cito.stats", "diag"), ("cito.control_stats", "full")]),
+        );
+        let e = diag.opt_f64_column("cov_x1_x2").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "no column 'cov_x1_x2' in e.parquet: the run kept `diag` statistics \
+             (cito.stats = diag), which leave it out; rerun `cito run` with `--stats full`"
+        );
+        assert_eq!(e.path(), p);
+        assert!(diag.f64_column("cov_x1_x1").is_ok());
+        // The control columns follow cito.control_stats: a missing one is just missing.
+        let e = diag.opt_f64_column("u_cov_b_b").unwrap_err();
+        assert!(matches!(e, IoError::MissingColumn { .. }), "{e:?}");
+        // Without cito.control_stats they follow cito.stats.
+        let mean = ReadTable::from_table(p, &t, &m(&[kind, ("cito.stats", "mean")]));
+        let e = mean.opt_f64_column("u_cov_b_b").unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("`mean` statistics (cito.stats = mean)"),
+            "{e}"
+        );
+        assert_eq!(
+            mean.omitted_by_stats("cov_x1_x2"),
+            Some(("cito.stats", Stats::Mean))
+        );
+        // Full runs, other kinds and files without the key: the usual error.
+        for meta in [
+            m(&[kind, ("cito.stats", "full")]),
+            m(&[("cito.kind", "moments"), ("cito.stats", "diag")]),
+            m(&[kind]),
+        ] {
+            let r = ReadTable::from_table(p, &t, &meta);
+            let e = r.opt_f64_column("cov_x1_x2").unwrap_err();
+            assert!(matches!(e, IoError::MissingColumn { .. }), "{e:?}");
+        }
     }
 
     #[test]

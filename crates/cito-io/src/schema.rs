@@ -304,6 +304,15 @@ pub mod meta {
     pub const RESAMPLE_THRESHOLD: &str = "cito.resample_threshold";
     /// Closed-loop: `mean` (every path starts at x̂₀) or `drawn` (x₀ ~ N(x̂₀, P₀)).
     pub const CLOSED_LOOP_START: &str = "cito.closed_loop_start";
+    /// `cito run --stats`: the second moments of the states the run kept, `full`
+    /// (every `cov_<a>_<b>`), `diag` (only `cov_<a>_<a>`) or `mean` (no `cov_`
+    /// column); see [`super::ensemble::Stats`]. Written only when it is not `full`
+    /// (a file without it has full statistics).
+    pub const STATS: &str = "cito.stats";
+    /// The same for the controls (`u_cov_` columns), written only when it differs from
+    /// the states' level (by default the levels follow the state and the control
+    /// dimension separately; without it the controls have the states' level).
+    pub const CONTROL_STATS: &str = "cito.control_stats";
     /// `cito run --quantiles`: bins per coordinate of the quantile histograms.
     pub const QUANTILE_BINS: &str = "cito.quantile_bins";
     /// The command line that wrote the file, without the flags that cannot change its
@@ -486,9 +495,74 @@ pub mod moments {
 /// `step, t, mean_<a>…, cov_<a>_<b>…, n_paths, n_failed, ess, resampled,
 /// log_z_step, log_z, u_mean_<u>…, u_cov_<u>_<v>…[, q05_<a>, q25_<a>, q50_<a>,
 /// q75_<a>, q95_<a> for each state a]` (the quantile columns only when the run asked
-/// for quantiles).
+/// for quantiles). A run with `--stats diag` has only the diagonal `cov_<a>_<a>…`
+/// (`u_cov_<u>_<u>…`), one with `--stats mean` no `cov_` (`u_cov_`) column at all
+/// ([`Stats`], metadata [`super::meta::STATS`] and [`super::meta::CONTROL_STATS`]).
 pub mod ensemble {
     use super::{ColumnSpec, ColumnType, triangle, vector};
+
+    /// Which covariance columns an ensemble table has: the level of statistics of
+    /// `cito run --stats`, recorded in [`super::meta::STATS`] (states) and
+    /// [`super::meta::CONTROL_STATS`] (controls, when it differs).
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+    pub enum Stats {
+        /// `full`: every `cov_<a>_<b>`, `a ≤ b`.
+        #[default]
+        Full,
+        /// `diag`: only `cov_<a>_<a>`.
+        Diag,
+        /// `mean`: no covariance column.
+        Mean,
+    }
+
+    impl Stats {
+        /// Every level.
+        pub const ALL: [Stats; 3] = [Stats::Full, Stats::Diag, Stats::Mean];
+
+        /// The metadata value: `full`, `diag` or `mean`.
+        pub fn name(self) -> &'static str {
+            match self {
+                Stats::Full => "full",
+                Stats::Diag => "diag",
+                Stats::Mean => "mean",
+            }
+        }
+
+        /// The level of a metadata value.
+        pub fn from_name(name: &str) -> Option<Stats> {
+            Self::ALL.into_iter().find(|s| s.name() == name)
+        }
+
+        /// Whether a table of this level has the covariance column
+        /// `<prefix><a>_<b>` of the entry `(i, j)`, `i ≤ j`.
+        pub fn keeps(self, i: usize, j: usize) -> bool {
+            match self {
+                Stats::Full => true,
+                Stats::Diag => i == j,
+                Stats::Mean => false,
+            }
+        }
+
+        /// Whether a table of this level leaves out the column `name` of prefix
+        /// `prefix` (`cov_` or `u_cov_`): every such column at level mean, the
+        /// off-diagonal ones (`<prefix><a>_<b>` with `a ≠ b`) at level diag.
+        pub fn omits(self, prefix: &str, name: &str) -> bool {
+            let Some(pair) = name.strip_prefix(prefix) else {
+                return false;
+            };
+            match self {
+                Stats::Full => false,
+                Stats::Mean => true,
+                Stats::Diag => {
+                    // `<a>_<a>`: odd length 2|a| + 1, `_` in the middle, equal halves.
+                    let b = pair.as_bytes();
+                    let h = b.len() / 2;
+                    let diagonal = b.len() % 2 == 1 && b[h] == b'_' && b[..h] == b[h + 1..];
+                    !diagonal
+                }
+            }
+        }
+    }
 
     /// The step index k (UInt64).
     pub const STEP: &str = "step";
@@ -518,7 +592,8 @@ pub mod ensemble {
     pub const QUANTILE_LEVELS: [u32; 5] = [5, 25, 50, 75, 95];
 
     /// The metadata keys, in order (`resampler` and `resample_threshold` for a
-    /// weighted run, `closed_loop_start` for a closed-loop one).
+    /// weighted run, `closed_loop_start` for a closed-loop one, `control_stats` when
+    /// it differs from `stats`, `quantile_bins` with quantiles).
     pub const METADATA: &[&str] = &[
         super::meta::VERSION,
         super::meta::KIND,
@@ -538,6 +613,8 @@ pub mod ensemble {
         super::meta::RESAMPLER,
         super::meta::RESAMPLE_THRESHOLD,
         super::meta::CLOSED_LOOP_START,
+        super::meta::STATS,
+        super::meta::CONTROL_STATS,
         super::meta::QUANTILE_BINS,
     ];
 
@@ -595,16 +672,29 @@ pub mod ensemble {
         Quantile(usize, usize),
     }
 
-    /// The columns, in order, for these state and control names; with `quantiles`,
-    /// the [`quantile_columns`] at the end.
+    /// The columns, in order, for these state and control names, of a run with full
+    /// statistics; with `quantiles`, the [`quantile_columns`] at the end.
     pub fn columns(
         states: &[String],
         controls: &[String],
         quantiles: bool,
     ) -> Vec<ColumnSpec<Col>> {
+        columns_with(states, controls, quantiles, Stats::Full, Stats::Full)
+    }
+
+    /// [`columns`] of a run that kept the statistics `stats` of the states and
+    /// `control_stats` of the controls: the `cov_` (`u_cov_`) columns those keep
+    /// ([`Stats::keeps`]), in the same order.
+    pub fn columns_with(
+        states: &[String],
+        controls: &[String],
+        quantiles: bool,
+        stats: Stats,
+        control_stats: Stats,
+    ) -> Vec<ColumnSpec<Col>> {
         let mut c = vec![ColumnSpec::u64(STEP, Col::Step), ColumnSpec::f64(T, Col::T)];
         vector(&mut c, MEAN_PREFIX, states, true, Col::Mean);
-        triangle(&mut c, COV_PREFIX, states, true, Col::Cov);
+        kept_triangle(&mut c, COV_PREFIX, states, stats, Col::Cov);
         c.push(ColumnSpec::u64(N_PATHS, Col::NPaths));
         c.push(ColumnSpec::u64(N_FAILED, Col::NFailed));
         c.push(ColumnSpec::f64(ESS, Col::Ess));
@@ -617,11 +707,27 @@ pub mod ensemble {
         c.push(ColumnSpec::opt_f64(LOG_Z_STEP, Col::LogZStep));
         c.push(ColumnSpec::opt_f64(LOG_Z, Col::LogZ));
         vector(&mut c, U_MEAN_PREFIX, controls, true, Col::UMean);
-        triangle(&mut c, U_COV_PREFIX, controls, true, Col::UCov);
+        kept_triangle(&mut c, U_COV_PREFIX, controls, control_stats, Col::UCov);
         if quantiles {
             c.extend(quantile_columns(states));
         }
         c
+    }
+
+    /// The nullable covariance columns of `names` that `stats` keeps.
+    fn kept_triangle(
+        out: &mut Vec<ColumnSpec<Col>>,
+        prefix: &str,
+        names: &[String],
+        stats: Stats,
+        role: impl Fn(usize, usize) -> Col,
+    ) {
+        let mut all = Vec::new();
+        triangle(&mut all, prefix, names, true, role);
+        out.extend(all.into_iter().filter(|s| match s.role {
+            Col::Cov(i, j) | Col::UCov(i, j) => stats.keeps(i, j),
+            _ => true,
+        }));
     }
 
     /// The quantile columns: for each state `a` in order, for each level of
@@ -682,6 +788,9 @@ pub mod paths {
         super::meta::RESAMPLER,
         super::meta::RESAMPLE_THRESHOLD,
         super::meta::CLOSED_LOOP_START,
+        super::meta::STATS,
+        super::meta::CONTROL_STATS,
+        super::meta::QUANTILE_BINS,
         KEEP,
         EVERY,
     ];
@@ -1168,6 +1277,68 @@ mod tests {
         );
         assert_eq!(q[c.len() + 6].role, ensemble::Col::Quantile(1, 1));
         assert_eq!(ensemble::quantile(50, "v"), "q50_v");
+    }
+
+    #[test]
+    fn ensemble_columns_of_each_level() {
+        use ensemble::Stats;
+        let (x, u) = (s(&["x1", "x2", "x3"]), s(&["a", "b"]));
+        let cov_names = |st: Stats, ct: Stats| -> Vec<String> {
+            ensemble::columns_with(&x, &u, false, st, ct)
+                .into_iter()
+                .map(|c| c.name)
+                .filter(|n| n.contains("cov_"))
+                .collect()
+        };
+        assert_eq!(
+            ensemble::columns_with(&x, &u, true, Stats::Full, Stats::Full),
+            ensemble::columns(&x, &u, true)
+        );
+        assert_eq!(
+            cov_names(Stats::Diag, Stats::Diag),
+            [
+                "cov_x1_x1",
+                "cov_x2_x2",
+                "cov_x3_x3",
+                "u_cov_a_a",
+                "u_cov_b_b"
+            ]
+        );
+        assert_eq!(
+            cov_names(Stats::Diag, Stats::Full),
+            [
+                "cov_x1_x1",
+                "cov_x2_x2",
+                "cov_x3_x3",
+                "u_cov_a_a",
+                "u_cov_a_b",
+                "u_cov_b_b"
+            ]
+        );
+        assert!(cov_names(Stats::Mean, Stats::Mean).is_empty());
+        let d = ensemble::columns_with(&x, &u, false, Stats::Diag, Stats::Mean);
+        assert!(d.iter().any(|c| c.role == ensemble::Col::Cov(1, 1)));
+        assert!(!d.iter().any(|c| matches!(c.role, ensemble::Col::UCov(..))));
+        for l in Stats::ALL {
+            assert_eq!(Stats::from_name(l.name()), Some(l));
+        }
+        assert_eq!(Stats::from_name("Diag"), None);
+    }
+
+    #[test]
+    fn omitted_columns_by_level() {
+        use ensemble::Stats;
+        let p = ensemble::COV_PREFIX;
+        for name in ["cov_x1_x1", "cov_a_b_a_b", "cov__", "cov_é_é"] {
+            assert!(!Stats::Diag.omits(p, name), "{name}");
+            assert!(Stats::Mean.omits(p, name), "{name}");
+            assert!(!Stats::Full.omits(p, name), "{name}");
+        }
+        for name in ["cov_x1_x2", "cov_a_b_a_c", "cov_x1x1", "cov_é_e"] {
+            assert!(Stats::Diag.omits(p, name), "{name}");
+        }
+        assert!(!Stats::Mean.omits(p, "mean_x1"));
+        assert!(Stats::Diag.omits(ensemble::U_COV_PREFIX, "u_cov_a_b"));
     }
 
     #[test]

@@ -3,7 +3,8 @@
 //!
 //! * [`moments`]: [`WeightedMoments`], a mergeable,
 //!   numerically stable (Welford / Chan et al.) accumulator of weighted means and
-//!   covariances of `m`-dimensional states, with log-scale weights.
+//!   covariances (or only their diagonals, or neither: [`StatsLevel`]) of
+//!   `m`-dimensional states, with log-scale weights.
 //! * [`quantiles`]: [`MarginalHistogram`], mergeable per-coordinate histograms on fixed
 //!   ranges (with underflow and overflow mass) for marginal quantiles.
 //! * [`logscale`]: the branch-free `exp` of non-positive arguments
@@ -22,6 +23,6 @@ pub mod quantiles;
 pub mod resample;
 
 pub use logscale::{exp_nonpos, exp_nonpos_deg12};
-pub use moments::{BlockWeights, WeightedMoments};
+pub use moments::{BlockWeights, ParseStatsLevelError, StatsLevel, WeightedMoments};
 pub use quantiles::{HistogramError, MarginalHistogram};
 pub use resample::Resampler;

@@ -75,9 +75,27 @@
 //!   `Σ̂ = C / (W − W2 / W)`, which is the usual `(n − 1)` sample covariance for equal
 //!   weights. It is `None` when `count < 2` or `ESS ≤ 1`.
 //!
+//! # Levels
+//!
+//! An accumulator keeps the statistics of one [`StatsLevel`]:
+//!
+//! * [`StatsLevel::Full`] (what [`WeightedMoments::new`] makes): the whole upper
+//!   triangle of `C`, `m(m+1)/2` entries;
+//! * [`StatsLevel::Diag`]: only the diagonal `C_cc` (`m` entries), so the block pushes
+//!   run no cross products and the merges update `m` entries, not `m(m+1)/2`;
+//! * [`StatsLevel::Mean`]: no co-moment at all, only `W`, `W2`, `count` and `μ`.
+//!
+//! Every quantity a lower level keeps is computed by the same floating-point
+//! operations, in the same order, as at the full level, so a diag accumulator's
+//! variances and a mean accumulator's means, counts, weight sums and ESS are the full
+//! accumulator's bits. Merging accumulators of different levels is a programming
+//! error (it panics), as is asking a diag accumulator for a covariance or a mean one
+//! for a variance.
+//!
 //! # Layout
 //!
-//! * this module: the accumulator's state ([`WeightedMoments`], constructor, dimension);
+//! * this module: the accumulator's state ([`WeightedMoments`], constructor, dimension,
+//!   [`StatsLevel`]);
 //! * `point`: single-point pushes (the weighted Welford update);
 //! * `block`: structure-of-arrays block pushes ([`BlockWeights`], the corrected
 //!   two-pass block moments);
@@ -118,6 +136,94 @@ mod point;
 
 pub use block::BlockWeights;
 
+/// Which second moments an accumulator keeps (see the [module docs](self#levels)).
+///
+/// The names are those of `cito run --stats` and of the `cito.stats` metadata:
+/// `full`, `diag`, `mean`.
+///
+/// ```
+/// use cito_stats::StatsLevel;
+///
+/// assert_eq!("diag".parse::<StatsLevel>(), Ok(StatsLevel::Diag));
+/// assert_eq!(StatsLevel::default_for(40), StatsLevel::Full);
+/// assert_eq!(StatsLevel::default_for(41), StatsLevel::Diag);
+/// let err = "bogus".parse::<StatsLevel>().unwrap_err().to_string();
+/// assert!(err.contains("full, diag or mean"), "{err}");
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum StatsLevel {
+    /// Means and the full covariance (the upper triangle, `m(m+1)/2` entries).
+    #[default]
+    Full,
+    /// Means and the variances (the covariance's diagonal, `m` entries).
+    Diag,
+    /// Means only.
+    Mean,
+}
+
+impl StatsLevel {
+    /// Every level, from the most to the least kept.
+    pub const ALL: [StatsLevel; 3] = [StatsLevel::Full, StatsLevel::Diag, StatsLevel::Mean];
+
+    /// The largest dimension whose default is [`Full`](StatsLevel::Full): at `m = 40`
+    /// a full covariance is 820 entries per step, at `m = 100` it would be 5050.
+    pub const FULL_MAX_DIM: usize = 40;
+
+    /// The default level for points of dimension `dim`: [`Full`](StatsLevel::Full)
+    /// up to [`FULL_MAX_DIM`](Self::FULL_MAX_DIM), [`Diag`](StatsLevel::Diag) above.
+    pub fn default_for(dim: usize) -> StatsLevel {
+        if dim <= Self::FULL_MAX_DIM {
+            StatsLevel::Full
+        } else {
+            StatsLevel::Diag
+        }
+    }
+
+    /// The name: `full`, `diag` or `mean`.
+    pub fn name(self) -> &'static str {
+        match self {
+            StatsLevel::Full => "full",
+            StatsLevel::Diag => "diag",
+            StatsLevel::Mean => "mean",
+        }
+    }
+
+    /// Number of co-moment entries kept for dimension `m`.
+    fn com_len(self, m: usize) -> usize {
+        match self {
+            StatsLevel::Full => tri_len(m),
+            StatsLevel::Diag => m,
+            StatsLevel::Mean => 0,
+        }
+    }
+}
+
+impl std::fmt::Display for StatsLevel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A name that is not a [`StatsLevel`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown statistics level `{found}`: expected full, diag or mean")]
+pub struct ParseStatsLevelError {
+    /// The name given.
+    pub found: String,
+}
+
+impl std::str::FromStr for StatsLevel {
+    type Err = ParseStatsLevelError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|l| l.name() == s)
+            .ok_or_else(|| ParseStatsLevelError {
+                found: s.to_string(),
+            })
+    }
+}
+
 /// Mergeable accumulator of count, weight sums, mean and co-moment of `m`-dimensional
 /// points. See the [module documentation](self) for the formulas.
 #[derive(Clone, Debug, PartialEq, Default)]
@@ -133,7 +239,10 @@ pub struct WeightedMoments {
     pivot: Vec<f64>,
     /// Mean offset from the pivot.
     mean: Vec<f64>,
-    /// Upper triangle, row-major: (0,0), (0,1), .., (0,m-1), (1,1), .., (m-1,m-1).
+    /// Which co-moments `com` keeps.
+    level: StatsLevel,
+    /// Full: the upper triangle, row-major: (0,0), (0,1), .., (0,m-1), (1,1), ..,
+    /// (m-1,m-1). Diag: the diagonal (0,0), (1,1), .., (m-1,m-1). Mean: empty.
     com: Vec<f64>,
 }
 
@@ -150,6 +259,12 @@ impl WeightedMoments {
     /// accumulator of dimension 0 adopts the dimension of the first point, block or
     /// accumulator merged into it, so `Default::default()` is a universal identity.
     pub fn new(m: usize) -> Self {
+        Self::with_level(m, StatsLevel::Full)
+    }
+
+    /// An empty accumulator for `m`-dimensional points keeping the second moments of
+    /// `level` (see the [module docs](self#levels)).
+    pub fn with_level(m: usize, level: StatsLevel) -> Self {
         Self {
             m,
             log_shift: 0.0,
@@ -158,13 +273,19 @@ impl WeightedMoments {
             count: 0,
             pivot: vec![0.0; m],
             mean: vec![0.0; m],
-            com: vec![0.0; tri_len(m)],
+            level,
+            com: vec![0.0; level.com_len(m)],
         }
     }
 
     /// Dimension `m` of the points.
     pub fn dim(&self) -> usize {
         self.m
+    }
+
+    /// The second moments kept.
+    pub fn level(&self) -> StatsLevel {
+        self.level
     }
 
     /// Removes all points, keeping the dimension (and the allocations).
@@ -192,7 +313,21 @@ impl WeightedMoments {
                 self.m,
                 m
             );
-            *self = Self::new(m);
+            *self = Self::with_level(m, self.level);
         }
+    }
+
+    /// Makes the dimension `m` and the level `level`, adopting both if this is an
+    /// empty dimension-0 accumulator.
+    fn ensure_shape(&mut self, m: usize, level: StatsLevel) {
+        if self.m == 0 && self.count == 0 && self.level != level {
+            *self = Self::with_level(0, level);
+        }
+        self.ensure_dim(m);
+        assert_eq!(
+            self.level, level,
+            "level mismatch: accumulator keeps {} statistics, got {}",
+            self.level, level
+        );
     }
 }

@@ -73,8 +73,18 @@ impl<'a> Input<'a> {
         Ok(())
     }
 
-    /// Refuses a table without the column `name` (described as `what`).
+    /// Refuses a table without the column `name` (described as `what`); for a
+    /// covariance column that a run of reduced statistics left out, says so.
     fn require(&self, name: &str, what: &str) -> Result<()> {
+        if let Some((key, stats)) = self.table.omitted_by_stats(name) {
+            let stats = stats.name();
+            bail!(
+                "{}: no column `{name}` ({what}): the run kept `{stats}` statistics \
+                 ({key} = {stats}), which leave it out; rerun `cito run` with `--stats full` \
+                 (or `--stats diag`, which keeps the variances)",
+                self.path().display()
+            );
+        }
         if !self.table.has_column(name) {
             bail!(
                 "{}: no column `{name}` ({what}); the file has: {}",

@@ -61,8 +61,13 @@ pub(crate) fn moments_figure(
     let weighted = sampler == Some("weighted");
     let t = &e.t;
 
-    let mut coordinates = ensemble_bands(&e, &names)?;
-    let with_quantiles = !control && quantile_bands(&e, &names, &mut coordinates)?;
+    // With quantile bands the ±2σ band is not drawn, so a file without variances
+    // (`cito run --stats mean --quantiles`) plots too.
+    let with_quantiles = !control && has_quantiles(input, &names);
+    let mut coordinates = ensemble_bands(&e, &names, with_quantiles)?;
+    if with_quantiles {
+        quantile_bands(&e, &names, &mut coordinates)?;
+    }
     let mut log_z_ref = None;
     let mut ref_label = "difference equations".to_string();
     if let Some(r) = reference {
@@ -146,8 +151,13 @@ fn coordinate_names(input: &Input<'_>, control: bool) -> Result<Vec<String>> {
 }
 
 /// The Monte Carlo mean ± 2σ of each state (or control) coordinate, labelled by the
-/// coordinate's name.
-fn ensemble_bands(e: &Ensemble<'_, '_>, names: &[String]) -> Result<Vec<MomentsCoordinate>> {
+/// coordinate's name. With `quantiles` (drawn in place of the band) a missing
+/// variance column is no error.
+fn ensemble_bands(
+    e: &Ensemble<'_, '_>,
+    names: &[String],
+    quantiles: bool,
+) -> Result<Vec<MomentsCoordinate>> {
     let input = e.input;
     let mut out = Vec::new();
     for n in names {
@@ -157,13 +167,17 @@ fn ensemble_bands(e: &Ensemble<'_, '_>, names: &[String]) -> Result<Vec<MomentsC
             (ensemble::mean(n), ensemble::cov(n, n))
         };
         let mean = input.f64s(&mean, "the ensemble mean")?;
-        let cov = input.f64s(&cov, "the ensemble variance")?;
+        let sd = if quantiles && !input.has_column(&cov) {
+            vec![None; e.t.len()]
+        } else {
+            sds(&input.f64s(&cov, "the ensemble variance")?)
+        };
         out.push(MomentsCoordinate {
             label: n.clone(),
             mc: MeanSd {
                 t: e.t.clone(),
                 mean,
-                sd: sds(&cov),
+                sd,
             },
             reference: None,
             quantiles: None,
@@ -172,22 +186,25 @@ fn ensemble_bands(e: &Ensemble<'_, '_>, names: &[String]) -> Result<Vec<MomentsC
     Ok(out)
 }
 
+/// Whether the file has the quantile columns of every state in `names`.
+fn has_quantiles(input: &Input<'_>, names: &[String]) -> bool {
+    names.iter().all(|n| {
+        ensemble::QUANTILE_LEVELS
+            .iter()
+            .all(|&l| input.has_column(&ensemble::quantile(l, n)))
+    })
+}
+
 /// The 5/25/50/75/95 % quantiles of each state from the `q<level>_<a>` columns
-/// (`cito run --quantiles`), in place of the ±2σ band; `false` when the file has none.
+/// (`cito run --quantiles`, which the file must have: [`has_quantiles`]), in place of
+/// the ±2σ band.
 fn quantile_bands(
     e: &Ensemble<'_, '_>,
     names: &[String],
     coordinates: &mut [MomentsCoordinate],
-) -> Result<bool> {
+) -> Result<()> {
     let input = e.input;
     let levels = ensemble::QUANTILE_LEVELS;
-    if !names.iter().all(|n| {
-        levels
-            .iter()
-            .all(|&l| input.has_column(&ensemble::quantile(l, n)))
-    }) {
-        return Ok(false);
-    }
     for (c, n) in coordinates.iter_mut().zip(names) {
         let q = |l: u32| input.f64s(&ensemble::quantile(l, n), "an ensemble quantile");
         c.quantiles = Some(cito_plot::Quantiles {
@@ -199,7 +216,7 @@ fn quantile_bands(
             q95: q(levels[4])?,
         });
     }
-    Ok(true)
+    Ok(())
 }
 
 /// Adds to each coordinate the difference-equation mean ± 2σ of the `cito moments`

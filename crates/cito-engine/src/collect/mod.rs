@@ -6,9 +6,10 @@
 //! block order, so the result is the same bits for any thread count; a collector need
 //! only make `observe` of one block and `merge` in a fixed order deterministic.
 //!
-//! * [`Moments`] — the default: weighted means, covariances, ESS, `ln Σ w` and the
-//!   control statistics ([`StepStats`]); the engine always runs it (the weighted
-//!   sampler's resampling and `log Ẑ` are computed from it).
+//! * [`Moments`] — the default: weighted means, covariances (or only their diagonals,
+//!   or neither: `RunConfig::stats`), ESS, `ln Σ w` and the control statistics
+//!   ([`StepStats`]); the engine always runs it (the weighted sampler's resampling and
+//!   `log Ẑ` are computed from it, from counts and weight sums that every level keeps).
 //! * [`Quantiles`] — per-step marginal histograms on fixed bins, from which the
 //!   5/25/50/75/95 % quantiles are read.
 //! * `()` collects nothing; `(A, B)` and `Option<C>` combine collectors.

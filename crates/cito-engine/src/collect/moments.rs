@@ -1,9 +1,13 @@
 //! The default collector: weighted moments of the states (and of the control inputs),
 //! the failed count and the incoming log-weight sum of every step.
+//!
+//! The second moments kept are a [`StatsLevel`] each for the states and the controls
+//! (`RunConfig::stats`, `RunConfig::control_stats`): a lower level skips the work of
+//! the entries it drops, and the values it keeps are the full level's bits.
 
 use super::Collector;
 use cito_samplers::{BlockReport, log_add_exp};
-use cito_stats::WeightedMoments;
+use cito_stats::{StatsLevel, WeightedMoments};
 
 /// The statistics of one step of one block (or of several, merged).
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -19,11 +23,23 @@ pub struct StepStats {
 }
 
 impl StepStats {
-    /// An empty accumulator for dimension `m` (with control statistics of dimension `p`).
+    /// An empty accumulator for dimension `m` (with control statistics of dimension `p`),
+    /// keeping full covariances.
     pub fn new(m: usize, p: Option<usize>) -> Self {
+        Self::with_levels(m, p, StatsLevel::Full, StatsLevel::Full)
+    }
+
+    /// An empty accumulator for dimension `m` keeping the second moments of `stats`
+    /// (with control statistics of dimension `p` keeping those of `control_stats`).
+    pub fn with_levels(
+        m: usize,
+        p: Option<usize>,
+        stats: StatsLevel,
+        control_stats: StatsLevel,
+    ) -> Self {
         StepStats {
-            x: WeightedMoments::new(m),
-            u: p.map(WeightedMoments::new),
+            x: WeightedMoments::with_level(m, stats),
+            u: p.map(|p| WeightedMoments::with_level(p, control_stats)),
             n_failed: 0,
             log_w_in: f64::NEG_INFINITY,
         }
@@ -67,12 +83,16 @@ pub struct Moments {
     pub m: usize,
     /// Control dimension, for samplers that report controls.
     pub control: Option<usize>,
+    /// The second moments kept of the states.
+    pub stats: StatsLevel,
+    /// The second moments kept of the controls.
+    pub control_stats: StatsLevel,
 }
 
 impl Collector for Moments {
     type Acc = StepStats;
     fn empty(&self, _: usize) -> StepStats {
-        StepStats::new(self.m, self.control)
+        StepStats::with_levels(self.m, self.control, self.stats, self.control_stats)
     }
     fn observe(&self, acc: &mut StepStats, _: usize, report: &BlockReport<'_>) {
         acc.push(report);

@@ -3,7 +3,7 @@
 //! that fixes a block's weight scale.
 
 use super::kernels::{self as kern, LANES};
-use super::{WeightedMoments, tri_len};
+use super::{StatsLevel, WeightedMoments};
 use crate::logscale::{exp_nonpos, linear_scale};
 
 /// Sub-block length for the block variants that need a temporary weight buffer
@@ -181,11 +181,14 @@ impl WeightedMoments {
         }
     }
 
-    /// Runs `f(mean, com, s)` on scratch buffers of length `m`, `tri`, `m`.
+    /// Runs `f(mean, com, s)` on scratch buffers of length `m`, `clen`, `m`.
     #[inline]
-    fn with_scratch<R>(m: usize, f: impl FnOnce(&mut [f64], &mut [f64], &mut [f64]) -> R) -> R {
-        let tri = tri_len(m);
-        let need = 2 * m + tri;
+    fn with_scratch<R>(
+        m: usize,
+        clen: usize,
+        f: impl FnOnce(&mut [f64], &mut [f64], &mut [f64]) -> R,
+    ) -> R {
+        let need = 2 * m + clen;
         let mut stack = [0.0f64; 64];
         let mut heap = Vec::new();
         let buf: &mut [f64] = if need <= stack.len() {
@@ -195,32 +198,46 @@ impl WeightedMoments {
             &mut heap
         };
         let (mean, rest) = buf.split_at_mut(m);
-        let (com, s) = rest.split_at_mut(tri);
+        let (com, s) = rest.split_at_mut(clen);
         f(mean, com, s)
     }
 
     /// Unit-weight block of `n` points.
     fn block_unit<'a>(&mut self, col: &impl Fn(usize) -> &'a [f64], n: usize) {
-        let m = self.m;
+        let (m, level) = (self.m, self.level);
         let nf = n as f64;
         let (shift, cnt) = (0.0, n as u64);
-        Self::with_scratch(m, |mean, com, s| {
+        Self::with_scratch(m, level.com_len(m), |mean, com, s| {
             for c in 0..m {
                 mean[c] = kern::sum(col(c)) / nf;
             }
-            let mut k = 0;
-            for c in 0..m {
-                let xc = col(c);
-                let (sc, q) = kern::dev(xc, mean[c]);
-                s[c] = sc;
-                com[k] = q;
-                k += 1;
-                for e in c + 1..m {
-                    com[k] = kern::cross(xc, mean[c], col(e), mean[e]);
-                    k += 1;
+            match level {
+                StatsLevel::Full => {
+                    let mut k = 0;
+                    for c in 0..m {
+                        let xc = col(c);
+                        let (sc, q) = kern::dev(xc, mean[c]);
+                        s[c] = sc;
+                        com[k] = q;
+                        k += 1;
+                        for e in c + 1..m {
+                            com[k] = kern::cross(xc, mean[c], col(e), mean[e]);
+                            k += 1;
+                        }
+                    }
+                }
+                StatsLevel::Diag => {
+                    for c in 0..m {
+                        (s[c], com[c]) = kern::dev(col(c), mean[c]);
+                    }
+                }
+                StatsLevel::Mean => {
+                    for c in 0..m {
+                        s[c] = kern::dev_sum(col(c), mean[c]);
+                    }
                 }
             }
-            finish_block(m, nf, com, s);
+            finish_block(level, m, nf, com, s);
             self.merge_raw(shift, nf, nf, cnt, mean, s, com);
         });
     }
@@ -233,46 +250,75 @@ impl WeightedMoments {
         scale: f64,
         shift: f64,
     ) {
-        let m = self.m;
+        let (m, level) = (self.m, self.level);
         let (sw, sw2, cnt) = kern::weights(w, scale);
         if cnt == 0 || sw.is_nan() || sw <= 0.0 {
             return;
         }
-        Self::with_scratch(m, |mean, com, s| {
+        Self::with_scratch(m, level.com_len(m), |mean, com, s| {
             for c in 0..m {
                 mean[c] = kern::wsum(w, scale, col(c)) / sw;
             }
-            let mut k = 0;
-            for c in 0..m {
-                let xc = col(c);
-                let (sc, q) = kern::wdev(w, scale, xc, mean[c]);
-                s[c] = sc;
-                com[k] = q;
-                k += 1;
-                for e in c + 1..m {
-                    com[k] = kern::wcross(w, scale, xc, mean[c], col(e), mean[e]);
-                    k += 1;
+            match level {
+                StatsLevel::Full => {
+                    let mut k = 0;
+                    for c in 0..m {
+                        let xc = col(c);
+                        let (sc, q) = kern::wdev(w, scale, xc, mean[c]);
+                        s[c] = sc;
+                        com[k] = q;
+                        k += 1;
+                        for e in c + 1..m {
+                            com[k] = kern::wcross(w, scale, xc, mean[c], col(e), mean[e]);
+                            k += 1;
+                        }
+                    }
+                }
+                StatsLevel::Diag => {
+                    for c in 0..m {
+                        (s[c], com[c]) = kern::wdev(w, scale, col(c), mean[c]);
+                    }
+                }
+                StatsLevel::Mean => {
+                    for c in 0..m {
+                        s[c] = kern::wdev_sum(w, scale, col(c), mean[c]);
+                    }
                 }
             }
-            finish_block(m, sw, com, s);
+            finish_block(level, m, sw, com, s);
             self.merge_raw(shift, sw, sw2, cnt, mean, s, com);
         });
     }
 }
 
-/// Applies the two-pass corrections `C_cd −= s_c s_d / W` and turns `s` into the mean
-/// offset `s / W` from the pivot `μ̂` (the block mean is `μ̂ + s / W`).
+/// Applies the two-pass corrections `C_cd −= s_c s_d / W` (to the entries `level`
+/// keeps) and turns `s` into the mean offset `s / W` from the pivot `μ̂` (the block
+/// mean is `μ̂ + s / W`).
 #[inline]
-fn finish_block(m: usize, sw: f64, com: &mut [f64], s: &mut [f64]) {
-    let mut k = 0;
-    for c in 0..m {
-        for e in c..m {
-            com[k] -= s[c] * s[e] / sw;
-            if e == c && com[k] < 0.0 {
-                com[k] = 0.0;
+fn finish_block(level: StatsLevel, m: usize, sw: f64, com: &mut [f64], s: &mut [f64]) {
+    match level {
+        StatsLevel::Full => {
+            let mut k = 0;
+            for c in 0..m {
+                for e in c..m {
+                    com[k] -= s[c] * s[e] / sw;
+                    if e == c && com[k] < 0.0 {
+                        com[k] = 0.0;
+                    }
+                    k += 1;
+                }
             }
-            k += 1;
         }
+        // The full correction's `e == c` term, the same operations.
+        StatsLevel::Diag => {
+            for c in 0..m {
+                com[c] -= s[c] * s[c] / sw;
+                if com[c] < 0.0 {
+                    com[c] = 0.0;
+                }
+            }
+        }
+        StatsLevel::Mean => {}
     }
     for c in 0..m {
         s[c] /= sw;

@@ -1,7 +1,7 @@
 //! Finishing a [`WeightedMoments`]: count, weight sums, effective sample size, mean,
 //! covariance and co-moment accessors.
 
-use super::WeightedMoments;
+use super::{StatsLevel, WeightedMoments};
 
 impl WeightedMoments {
     /// Number of points with positive weight.
@@ -77,6 +77,9 @@ impl WeightedMoments {
     /// Covariance `C / (W − Σw²/W)` as a row-major `m × m` symmetric matrix; the usual
     /// `(n − 1)` sample covariance for equal weights. `None` if `count < 2` or
     /// `ESS ≤ 1`.
+    ///
+    /// # Panics
+    /// If the accumulator is not of [level](StatsLevel) `Full`.
     pub fn covariance(&self) -> Option<Vec<f64>> {
         let mut out = vec![0.0; self.m * self.m];
         self.write_covariance(&mut out).then_some(out)
@@ -86,8 +89,9 @@ impl WeightedMoments {
     /// returns `false` (leaving `out` untouched) when it is undefined.
     ///
     /// # Panics
-    /// If `out.len() != dim * dim`.
+    /// If `out.len() != dim * dim`, or if the accumulator is not of level `Full`.
     pub fn write_covariance(&self, out: &mut [f64]) -> bool {
+        self.assert_full("a covariance");
         let m = self.m;
         assert_eq!(out.len(), m * m, "output length");
         let Some(d) = self.cov_denominator() else {
@@ -107,6 +111,9 @@ impl WeightedMoments {
 
     /// Raw co-moment `C = Σ w (x − μ)(x − μ)ᵀ` (row-major `m × m`, in units of the
     /// actual weights, so it may overflow for huge weights; zeros when empty).
+    ///
+    /// # Panics
+    /// If the accumulator is not of level `Full`.
     pub fn comoment(&self) -> Vec<f64> {
         let f = self.log_shift.exp();
         self.full_matrix(|v| v * f)
@@ -115,12 +122,16 @@ impl WeightedMoments {
     /// Population (frequency-normalised) covariance `C / W` (row-major `m × m`); for
     /// integer weights this equals the biased covariance of the repeated points.
     /// `None` when empty.
+    ///
+    /// # Panics
+    /// If the accumulator is not of level `Full`.
     pub fn population_covariance(&self) -> Option<Vec<f64>> {
         (self.count > 0 && self.sum_w > 0.0).then(|| self.full_matrix(|v| v / self.sum_w))
     }
 
     /// Expands the upper triangle to a full row-major matrix, mapping each entry.
     fn full_matrix(&self, f: impl Fn(f64) -> f64) -> Vec<f64> {
+        self.assert_full("a co-moment matrix");
         let m = self.m;
         let mut out = vec![0.0; m * m];
         let mut k = 0;
@@ -135,19 +146,42 @@ impl WeightedMoments {
         out
     }
 
-    /// Diagonal of the covariance (per-coordinate variances), if defined.
+    /// Diagonal of the covariance (per-coordinate variances), if defined: the same
+    /// bits at level `Full` and `Diag`.
+    ///
+    /// # Panics
+    /// If the accumulator is of level `Mean`.
     pub fn variance(&self) -> Option<Vec<f64>> {
+        assert!(
+            self.level != StatsLevel::Mean,
+            "a mean-level accumulator keeps no variance"
+        );
         let d = self.cov_denominator()?;
         let m = self.m;
-        Some((0..m).map(|c| self.com[self.tri_index(c, c)] / d).collect())
+        Some(match self.level {
+            StatsLevel::Full => (0..m).map(|c| self.com[self.tri_index(c, c)] / d).collect(),
+            _ => self.com.iter().map(|&v| v / d).collect(),
+        })
     }
 
     /// Standard error of the weighted mean per coordinate, `sqrt(var_c / ESS)`, if
     /// defined.
+    ///
+    /// # Panics
+    /// If the accumulator is of level `Mean`.
     pub fn mean_std_error(&self) -> Option<Vec<f64>> {
         let ess = self.ess();
         self.variance()
             .map(|v| v.into_iter().map(|v| (v / ess).sqrt()).collect())
+    }
+
+    /// Refuses an accumulator without the off-diagonal co-moments.
+    fn assert_full(&self, what: &str) {
+        assert!(
+            self.level == StatsLevel::Full,
+            "a {}-level accumulator keeps no off-diagonal co-moments, so it has no {what}",
+            self.level
+        );
     }
 
     /// Upper-triangle index of entry `(c, e)`, `c <= e`.

@@ -95,6 +95,22 @@ pub(super) fn dev(x: &[f64], mu: f64) -> (f64, f64) {
     (s1, s2)
 }
 
+/// `Σ (x − μ)`: the first sum of [`dev`], the same bits.
+pub(super) fn dev_sum(x: &[f64], mu: f64) -> f64 {
+    let mut a1 = [0.0; LANES];
+    let mut it = x.chunks_exact(LANES);
+    for ch in &mut it {
+        for l in 0..LANES {
+            a1[l] += ch[l] - mu;
+        }
+    }
+    let mut s1 = reduce(&a1);
+    for &v in it.remainder() {
+        s1 += v - mu;
+    }
+    s1
+}
+
 /// `Σ (x − μx)(y − μy)`.
 pub(super) fn cross(x: &[f64], mx: f64, y: &[f64], my: f64) -> f64 {
     let y = &y[..x.len()];
@@ -181,6 +197,25 @@ pub(super) fn wdev<T: Wt>(w: &[T], scale: f64, x: &[f64], mu: f64) -> (f64, f64)
         s2 += keep(live, wd * d);
     }
     (s1, s2)
+}
+
+/// `Σ w (x − μ)` over live points: the first sum of [`wdev`], the same bits.
+pub(super) fn wdev_sum<T: Wt>(w: &[T], scale: f64, x: &[f64], mu: f64) -> f64 {
+    let x = &x[..w.len()];
+    let mut a1 = [0.0; LANES];
+    let mut iw = w.chunks_exact(LANES);
+    let mut ix = x.chunks_exact(LANES);
+    for (cw, cx) in (&mut iw).zip(&mut ix) {
+        for l in 0..LANES {
+            let wd = cw[l].value(scale) * (cx[l] - mu);
+            a1[l] += keep(cw[l].live(), wd);
+        }
+    }
+    let mut s1 = reduce(&a1);
+    for (&v, &xv) in iw.remainder().iter().zip(ix.remainder()) {
+        s1 += keep(v.live(), v.value(scale) * (xv - mu));
+    }
+    s1
 }
 
 /// `Σ w (x − μx)(y − μy)` over live points.

@@ -1,27 +1,29 @@
 //! The Chan, Golub & LeVeque merge of two [`WeightedMoments`], and the alignment of
 //! their log-scale weight shifts.
 
-use super::WeightedMoments;
+use super::{StatsLevel, WeightedMoments};
 
 impl WeightedMoments {
     /// Merges `other` into `self` (Chan et al.). Merging an empty accumulator is the
     /// identity (bit for bit), in either direction.
     ///
     /// # Panics
-    /// If both are non-empty (or have non-zero dimension) with different dimensions.
+    /// If both are non-empty (or have non-zero dimension) with different dimensions or
+    /// different [levels](StatsLevel) (an empty dimension-0 accumulator adopts both).
     pub fn merge(&mut self, other: &Self) {
         if other.count == 0 {
             if other.m != 0 {
-                self.ensure_dim(other.m);
+                self.ensure_shape(other.m, other.level);
             }
             return;
         }
         if self.count == 0 {
-            self.ensure_dim(other.m);
+            self.ensure_shape(other.m, other.level);
             self.clone_from(other);
             return;
         }
         assert_eq!(self.m, other.m, "dimension mismatch in merge");
+        assert_eq!(self.level, other.level, "level mismatch in merge");
         self.merge_raw(
             other.log_shift,
             other.sum_w,
@@ -88,14 +90,26 @@ impl WeightedMoments {
         let w = self.sum_w + swb;
         let f = self.sum_w * swb / w;
         let r = swb / w;
-        let mut k = 0;
-        for c in 0..m {
-            let dc = (pivot_b[c] - self.pivot[c]) + (mean_b[c] - self.mean[c]);
-            for e in c..m {
-                let de = (pivot_b[e] - self.pivot[e]) + (mean_b[e] - self.mean[e]);
-                self.com[k] += com_b[k] * fb + (dc * de) * f;
-                k += 1;
+        // The diag update is the full one's `e == c` term, the same operations.
+        match self.level {
+            StatsLevel::Full => {
+                let mut k = 0;
+                for c in 0..m {
+                    let dc = (pivot_b[c] - self.pivot[c]) + (mean_b[c] - self.mean[c]);
+                    for e in c..m {
+                        let de = (pivot_b[e] - self.pivot[e]) + (mean_b[e] - self.mean[e]);
+                        self.com[k] += com_b[k] * fb + (dc * de) * f;
+                        k += 1;
+                    }
+                }
             }
+            StatsLevel::Diag => {
+                for c in 0..m {
+                    let dc = (pivot_b[c] - self.pivot[c]) + (mean_b[c] - self.mean[c]);
+                    self.com[c] += com_b[c] * fb + (dc * dc) * f;
+                }
+            }
+            StatsLevel::Mean => {}
         }
         for c in 0..m {
             self.mean[c] += ((pivot_b[c] - self.pivot[c]) + (mean_b[c] - self.mean[c])) * r;

@@ -1,6 +1,6 @@
 //! Single-point pushes into [`WeightedMoments`]: the weighted Welford update.
 
-use super::WeightedMoments;
+use super::{StatsLevel, WeightedMoments};
 use crate::logscale::linear_scale;
 
 impl WeightedMoments {
@@ -61,14 +61,26 @@ impl WeightedMoments {
         let w_new = self.sum_w + wr;
         let f = self.sum_w * wr / w_new;
         let r = wr / w_new;
-        let mut k = 0;
-        for c in 0..m {
-            let dc = (x[c] - self.pivot[c]) - self.mean[c];
-            for e in c..m {
-                let de = (x[e] - self.pivot[e]) - self.mean[e];
-                self.com[k] += (dc * de) * f;
-                k += 1;
+        // The diag update is the full one's `e == c` term, the same operations.
+        match self.level {
+            StatsLevel::Full => {
+                let mut k = 0;
+                for c in 0..m {
+                    let dc = (x[c] - self.pivot[c]) - self.mean[c];
+                    for e in c..m {
+                        let de = (x[e] - self.pivot[e]) - self.mean[e];
+                        self.com[k] += (dc * de) * f;
+                        k += 1;
+                    }
+                }
             }
+            StatsLevel::Diag => {
+                for c in 0..m {
+                    let dc = (x[c] - self.pivot[c]) - self.mean[c];
+                    self.com[c] += (dc * dc) * f;
+                }
+            }
+            StatsLevel::Mean => {}
         }
         for c in 0..m {
             self.mean[c] += ((x[c] - self.pivot[c]) - self.mean[c]) * r;
