@@ -364,6 +364,47 @@ fn bad_runs_get_clear_errors() {
     }
 }
 
+/// `cito bench --scenario F --covariance per-path,shared` runs each closed-loop case
+/// once per covariance (rows `closed-loop` and `closed-loop/shared`), the free case
+/// once; `--stats mean` is accepted and an unknown covariance is refused with exit 2.
+#[test]
+fn bench_measures_both_covariances_side_by_side() {
+    let sc = scenario_path("linear-4d-target.toml");
+    let base = [
+        "bench",
+        "--scenario",
+        sc.to_str().unwrap(),
+        "--paths",
+        "300",
+        "--steps",
+        "5",
+        "--repeats",
+        "1",
+        "--threads",
+        "1",
+    ];
+    let mut a = base.to_vec();
+    a.extend(["--covariance", "per-path,shared", "--stats", "mean"]);
+    let o = cito(&a);
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    assert_eq!(o.status.code(), Some(0), "{out}{}", stderr(&o));
+    let labels: Vec<&str> = out
+        .lines()
+        .skip(2)
+        .filter_map(|l| l.split_whitespace().next())
+        .collect();
+    assert_eq!(
+        labels,
+        ["free", "weighted", "closed-loop", "closed-loop/shared"],
+        "{out}"
+    );
+    let mut a = base.to_vec();
+    a.extend(["--covariance", "joint"]);
+    let o = cito(&a);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("joint"), "{}", stderr(&o));
+}
+
 /// `cito bench` at a tiny size prints one row per sampler and thread count with a
 /// positive, finite rate and a scaling of exactly 1 for the first thread count; thread
 /// counts of 0 and zero repeats are refused with exit 2.

@@ -89,6 +89,60 @@ fn exact_suite_fails_on_a_wrong_model() {
     assert!(out.contains("linear-target/weighted"), "{out}");
 }
 
+/// The m = 8 exact suite (`exact-8d.toml`: free, weighted, closed-loop on
+/// `linear-8d-target`) at CI size: α = 0.01, N = 1000 (weighted R = 20 × 1000),
+/// K = 20, seed 1, passes with exit 0, every case listed.
+#[test]
+fn exact_8d_suite_passes_at_ci_size() {
+    let o = exact_8d(&[]);
+    let out = stdout(&o);
+    assert_eq!(o.status.code(), Some(0), "{out}{}", stderr(&o));
+    for case in [
+        "linear-8d-target/free",
+        "linear-8d-target/weighted",
+        "linear-8d-target/closed-loop",
+    ] {
+        assert!(out.contains(case), "{case} missing:\n{out}");
+    }
+    assert!(out.contains("run: PASS"), "{out}");
+}
+
+/// Twin of [`exact_8d_suite_passes_at_ci_size`]: the same suite, sizes and seed with
+/// the Monte Carlo drift's `A` scaled by 1.5 exits 1, and every sampler's case fails.
+#[test]
+fn exact_8d_suite_fails_on_a_wrong_model() {
+    let o = exact_8d(&["--perturb", "drift=1.5"]);
+    let out = stdout(&o);
+    assert_eq!(o.status.code(), Some(1), "{out}{}", stderr(&o));
+    assert!(out.contains("run: FAIL"), "{out}");
+    for sampler in ["free", "weighted", "closed-loop"] {
+        let case = format!("linear-8d-target/{sampler}");
+        assert!(
+            out.lines()
+                .any(|l| l.starts_with(&case) && l.trim_end().ends_with("FAIL")),
+            "no failing test of {case}:\n{out}"
+        );
+    }
+}
+
+/// `cito validate --suite exact-8d.toml --paths 1000 --steps 20 --seed 1 EXTRA…`.
+fn exact_8d(extra: &[&str]) -> std::process::Output {
+    let s = suite("exact-8d.toml");
+    let mut a = vec![
+        "validate",
+        "--suite",
+        s.to_str().unwrap(),
+        "--paths",
+        "1000",
+        "--steps",
+        "20",
+        "--seed",
+        "1",
+    ];
+    a.extend_from_slice(extra);
+    cito(&a)
+}
+
 /// A single case with a report: α = 0.01, N = 2000, K = 40, every 4th step, seed 7.
 /// The report has one row per checked step and statistic (tests and closure), raw
 /// and adjusted p-values, and the metadata of the run.

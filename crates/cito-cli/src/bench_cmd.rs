@@ -1,7 +1,8 @@
 //! `cito bench`: path-steps per second of each sampler on the paper's 2-D scenarios,
 //! with 1 and 2 threads (or the given list). The scenarios are compiled in, so the
 //! command runs from any directory; `--scenario FILE` (repeatable) benchmarks the
-//! given files instead, with every sampler they support (or `--sampler`).
+//! given files instead, with every sampler they support (or `--sampler`);
+//! `--covariance per-path,shared` runs each closed-loop case with both covariances.
 //!
 //! Shared machines drift in speed, so every case and thread count is run in turn
 //! (A1, A2, B1, B2, A1, A2, …, after one warm-up run of each): a figure is the median of
@@ -11,9 +12,9 @@
 //! the machine's speed changes between rounds.
 
 use anyhow::Result;
-use cito_engine::RunConfig;
 use cito_engine::SamplerInfo;
 use cito_engine::registry::{CLOSED_LOOP, FREE, WEIGHTED};
+use cito_engine::{Covariance, RunConfig, StatsLevel};
 use cito_model::{LoadOptions, Scenario};
 use std::path::Path;
 use std::process::ExitCode;
@@ -44,6 +45,31 @@ pub(crate) struct BenchArgs {
     /// with every sampler it supports, or only `--sampler`).
     #[arg(long)]
     scenario: Vec<std::path::PathBuf>,
+    /// Closed-loop covariances to measure, comma separated (`per-path`, `shared`):
+    /// each closed-loop case runs once per entry, side by side in the same rounds.
+    #[arg(long, value_delimiter = ',', default_value = "per-path")]
+    covariance: Vec<Covariance>,
+    /// Second moments gathered (as `cito run --stats`; default by the dimension).
+    #[arg(long, value_name = "full|diag|mean")]
+    stats: Option<StatsLevel>,
+}
+
+/// One benchmark case: a sampler (with its closed-loop covariance) on a scenario.
+struct Case {
+    sampler: &'static SamplerInfo,
+    covariance: Covariance,
+    name: String,
+    scenario: Scenario,
+}
+
+impl Case {
+    /// The sampler's name, with the covariance of a shared closed-loop case.
+    fn label(&self) -> String {
+        match (self.sampler.control, self.covariance) {
+            (true, Covariance::Shared) => format!("{}/shared", self.sampler.name),
+            _ => self.sampler.name.to_string(),
+        }
+    }
 }
 
 const CASES: [(&SamplerInfo, &str, &str); 3] = [
@@ -75,7 +101,22 @@ pub(crate) fn run(args: &BenchArgs) -> Result<ExitCode> {
         "cito bench: N = {} paths, K = {} steps, block {}, median of {} rounds (thread counts in turn; scaling: median ratio to the first)",
         args.paths, args.steps, args.block, args.repeats
     );
-    let mut cases: Vec<(&SamplerInfo, String, Scenario)> = Vec::new();
+    let mut cases: Vec<Case> = Vec::new();
+    let mut push = |sampler: &'static SamplerInfo, name: String, scenario: Scenario| {
+        let covariances: &[Covariance] = if sampler.control {
+            &args.covariance
+        } else {
+            &[Covariance::PerPath]
+        };
+        for &covariance in covariances {
+            cases.push(Case {
+                sampler,
+                covariance,
+                name: name.clone(),
+                scenario: scenario.clone(),
+            });
+        }
+    };
     if args.scenario.is_empty() {
         for &(sampler, name, text) in &CASES {
             if args.sampler.is_some_and(|s| s != sampler) {
@@ -90,7 +131,7 @@ pub(crate) fn run(args: &BenchArgs) -> Result<ExitCode> {
                     ..Default::default()
                 },
             )?;
-            cases.push((sampler, name.to_string(), scenario));
+            push(sampler, name.to_string(), scenario);
         }
     } else {
         for file in &args.scenario {
@@ -103,7 +144,7 @@ pub(crate) fn run(args: &BenchArgs) -> Result<ExitCode> {
                     .collect(),
             };
             for sampler in samplers {
-                cases.push((sampler, file.display().to_string(), scenario.clone()));
+                push(sampler, file.display().to_string(), scenario.clone());
             }
         }
     }
@@ -113,25 +154,32 @@ pub(crate) fn run(args: &BenchArgs) -> Result<ExitCode> {
             .saturating_mul(args.steps as u64),
         "cito bench",
     );
-    let run_once =
-        |scenario: &Scenario, sampler: &'static SamplerInfo, threads: usize| -> Result<f64> {
-            let mut cfg = RunConfig::new(sampler, args.paths, 1);
-            cfg.block = args.block;
-            let start = Instant::now();
-            crate::run_cmd::run_ensemble(scenario, &cfg, Some(threads), &bar)?;
-            Ok(start.elapsed().as_secs_f64())
-        };
-    for (sampler, _, scenario) in &cases {
+    let run_once = |case: &Case, threads: usize| -> Result<f64> {
+        let spec = &case.scenario.spec;
+        let mut cfg = RunConfig::new(case.sampler, args.paths, 1);
+        cfg.block = args.block;
+        cfg.closed_loop_covariance = case.covariance;
+        cfg.stats = args
+            .stats
+            .unwrap_or_else(|| StatsLevel::default_for(spec.state_names.len()));
+        cfg.control_stats = args
+            .stats
+            .unwrap_or_else(|| StatsLevel::default_for(spec.control_names.len()));
+        let start = Instant::now();
+        crate::run_cmd::run_ensemble(&case.scenario, &cfg, Some(threads), &bar)?;
+        Ok(start.elapsed().as_secs_f64())
+    };
+    for case in &cases {
         for &threads in &args.threads {
-            run_once(scenario, sampler, threads)?; // warm-up, not counted
+            run_once(case, threads)?; // warm-up, not counted
         }
     }
     // walls[c][t][r]: case `c`, thread count `t`, round `r`.
     let mut walls = vec![vec![Vec::with_capacity(args.repeats); args.threads.len()]; cases.len()];
     for _ in 0..args.repeats {
-        for (c, (sampler, _, scenario)) in cases.iter().enumerate() {
+        for (c, case) in cases.iter().enumerate() {
             for (t, &threads) in args.threads.iter().enumerate() {
-                walls[c][t].push(run_once(scenario, sampler, threads)?);
+                walls[c][t].push(run_once(case, threads)?);
             }
         }
     }
@@ -140,11 +188,11 @@ pub(crate) fn run(args: &BenchArgs) -> Result<ExitCode> {
         "{:<12} {:<40} {:>7} {:>10} {:>16} {:>8} {:>9}",
         "sampler", "scenario", "threads", "wall s", "path-steps/s", "scaling", "vs first"
     );
-    for (c, (sampler, name, _)) in cases.iter().enumerate() {
+    for (c, case) in cases.iter().enumerate() {
         // The first case of the same sampler is the reference of "vs first".
         let first = cases
             .iter()
-            .position(|(s, _, _)| s == sampler)
+            .position(|o| o.sampler == case.sampler)
             .expect("the case itself");
         for (t, &threads) in args.threads.iter().enumerate() {
             let wall = median(walls[c][t].clone());
@@ -153,8 +201,8 @@ pub(crate) fn run(args: &BenchArgs) -> Result<ExitCode> {
                 |a: &[f64], b: &[f64]| median(a.iter().zip(b).map(|(a, b)| a / b).collect());
             println!(
                 "{:<12} {:<40} {:>7} {:>10.3} {:>16.3e} {:>7.2}x {:>8.3}x",
-                sampler.name,
-                name,
+                case.label(),
+                case.name,
                 threads,
                 wall,
                 rate,

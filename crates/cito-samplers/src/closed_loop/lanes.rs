@@ -140,6 +140,17 @@ fn take<'a>(rest: &mut &'a mut [f64], cols: usize) -> &'a mut [f64] {
     head
 }
 
+/// The lanes `c0 .. c0 + len` of a column; a short last chunk (`len < LANES`) is
+/// padded with copies of its first path.
+#[inline(always)]
+fn gather(col: &[f64], c0: usize, len: usize) -> Lane {
+    if len == LANES {
+        col[c0..c0 + LANES].try_into().expect("a full chunk")
+    } else {
+        std::array::from_fn(|l| col[c0 + if l < len { l } else { 0 }])
+    }
+}
+
 /// Sets `code` to `fail` on the lanes that are `bad` and have no earlier failure.
 #[inline(always)]
 fn fail(code: &mut [u64; LANES], bad: [bool; LANES], fail: u64) {
@@ -561,20 +572,14 @@ impl ClosedLoopBlock {
         let mut c0 = 0;
         while c0 < nb {
             let len = LANES.min(nb - c0);
-            let src = |l: usize| c0 + if l < len { l } else { 0 };
             {
                 let x = lanes_mut(&mut sc.io.drift);
                 for a in 0..M {
-                    for l in 0..LANES {
-                        x[a][l] = self.x[a * nb + src(l)];
-                        sc.eps[a][l] = self.eps[a * nb + src(l)];
-                    }
+                    x[a] = gather(&self.x[a * nb..][..nb], c0, len);
+                    sc.eps[a] = gather(&self.eps[a * nb..][..nb], c0, len);
                     for b in a..M {
                         let col = &self.cov[packed_index(a, b, M) * nb..][..nb];
-                        let mut e = ZERO;
-                        for l in 0..LANES {
-                            e[l] = col[src(l)];
-                        }
+                        let e = gather(col, c0, len);
                         sc.p[a * M + b] = e;
                         sc.p[b * M + a] = e;
                     }
@@ -582,6 +587,22 @@ impl ClosedLoopBlock {
             }
             calls(&mut sc);
             riccati_lanes::<M, N>(consts, &mut sc);
+            // A full chunk of live paths that all succeeded: whole-lane copies.
+            if len == LANES && sc.code == [0; LANES] && self.live[c0..c0 + LANES].iter().all(|&l| l)
+            {
+                for a in 0..M {
+                    self.x[a * nb + c0..][..LANES].copy_from_slice(&sc.x[a]);
+                    for b in a..M {
+                        let col = &mut self.cov[packed_index(a, b, M) * nb..][..nb];
+                        col[c0..c0 + LANES].copy_from_slice(&sc.p[a * M + b]);
+                    }
+                }
+                for q in 0..p {
+                    self.u[q * nb + c0..][..LANES].copy_from_slice(&sc.u[q]);
+                }
+                c0 += len;
+                continue;
+            }
             for l in 0..len {
                 let path = c0 + l;
                 if !self.live[path] {
