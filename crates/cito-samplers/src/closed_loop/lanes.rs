@@ -1,8 +1,11 @@
 //! The batched closed-loop kernel for small dimensions, generic in `M` (state) and
 //! `N` (residual) at compile time: chunks of [`LANES`] paths, one batched model call
 //! per chunk ([`Drift::eval_jacobian_block`], [`Potential::linearize_block`]), then
-//! the Riccati algebra with every matrix entry an array of lanes ([`riccati_lanes`]),
-//! so each arithmetic operation runs on all lanes at once and vectorises.
+//! the Riccati algebra with every matrix entry one value for all lanes ([`riccati_lanes`]
+//! on local matrices of `V`, two 4-wide `wide::f64x4` vectors), so each arithmetic
+//! operation is two vector operations. (Written as loops over plain lane arrays, the
+//! compiler vectorised the unrolled loops partly across matrix entries, building each
+//! vector from scalars: 1.6× slower at m = 4, 2.2× at m = 8.)
 //!
 //! The algebra is [`update_path`](super::general::update_path)'s, operation for
 //! operation and in the same order (the sums start from 0 and add their terms in the
@@ -20,6 +23,7 @@ use crate::SampleError;
 use crate::kernels::packed_index;
 use cito_model::traits::LinearizationMut;
 use cito_model::{Drift, Model, ModelSpec, Potential};
+use wide::f64x4;
 
 /// Paths per chunk.
 pub(super) const LANES: usize = 8;
@@ -28,6 +32,65 @@ pub(super) const LANES: usize = 8;
 type Lane = [f64; LANES];
 
 const ZERO: Lane = [0.0; LANES];
+
+/// The lanes of one entry as two 4-wide vectors: the value type of the algebra in
+/// [`riccati_lanes`]. Its operations are IEEE additions, subtractions,
+/// multiplications, divisions and square roots lane by lane — the scalar operations,
+/// so the bits are the scalar kernel's — but written as vector operations, so the
+/// compiler cannot vectorise the unrolled matrix loops along the wrong dimension
+/// (across entries instead of lanes), which it did with plain lane arrays.
+#[derive(Debug, Clone, Copy)]
+struct V([f64x4; 2]);
+
+impl V {
+    #[inline(always)]
+    fn splat(v: f64) -> V {
+        V([f64x4::splat(v); 2])
+    }
+
+    #[inline(always)]
+    fn load(a: &Lane) -> V {
+        V([
+            f64x4::from([a[0], a[1], a[2], a[3]]),
+            f64x4::from([a[4], a[5], a[6], a[7]]),
+        ])
+    }
+
+    #[inline(always)]
+    fn store(self) -> Lane {
+        let (x, y) = (self.0[0].to_array(), self.0[1].to_array());
+        [x[0], x[1], x[2], x[3], y[0], y[1], y[2], y[3]]
+    }
+
+    #[inline(always)]
+    fn sqrt(self) -> V {
+        V([self.0[0].sqrt(), self.0[1].sqrt()])
+    }
+}
+
+macro_rules! lane_op {
+    ($tr:ident, $f:ident, $op:tt) => {
+        impl std::ops::$tr for V {
+            type Output = V;
+            #[inline(always)]
+            fn $f(self, o: V) -> V {
+                V([self.0[0] $op o.0[0], self.0[1] $op o.0[1]])
+            }
+        }
+    };
+}
+lane_op!(Add, add, +);
+lane_op!(Sub, sub, -);
+lane_op!(Mul, mul, *);
+lane_op!(Div, div, /);
+
+const VZERO: V = V([f64x4::ZERO; 2]);
+
+/// Loads an `R × C` matrix of lane arrays.
+#[inline(always)]
+fn vload<const R: usize, const C: usize>(a: &[[Lane; C]; R]) -> [[V; C]; R] {
+    std::array::from_fn(|i| std::array::from_fn(|j| V::load(&a[i][j])))
+}
 
 /// The per-step constants: `Δt`, `Q(t_k) Δt` and the control map `G` (`p × m`).
 #[derive(Debug, Clone)]
@@ -61,8 +124,9 @@ struct ModelIo {
     potential: Vec<f64>,
 }
 
-/// Scratch of one chunk: the model's columns, the Riccati intermediates (lane arrays)
-/// and the lanes' failure codes.
+/// Scratch of one chunk: the model's columns, the Riccati inputs and results (lane
+/// arrays) and the lanes' failure codes (the intermediates are locals of
+/// [`riccati_lanes`]).
 #[derive(Debug, Clone)]
 pub(super) struct ChunkLanes {
     io: ModelIo,
@@ -75,25 +139,12 @@ pub(super) struct ChunkLanes {
     /// The draw's normals (`m`) and the drawn state.
     eps: Vec<Lane>,
     x: Vec<Lane>,
-    f: Vec<Lane>,
-    pp: Vec<Lane>,
-    tmp: Vec<Lane>,
-    tmp2: Vec<Lane>,
-    h: Vec<Lane>,
-    w: Vec<Lane>,
-    sig: Vec<Lane>,
-    s: Vec<Lane>,
-    kt: Vec<Lane>,
-    nu: Vec<Lane>,
-    delta: Vec<Lane>,
-    a: Vec<Lane>,
     pub(super) code: [u64; LANES],
 }
 
 impl ChunkLanes {
     pub(super) fn new(m: usize, n: usize, p: usize) -> Self {
         let v = |k: usize| vec![ZERO; k];
-        let mx = m.max(n);
         ChunkLanes {
             io: ModelIo {
                 drift: vec![0.0; (3 * m + m * m) * LANES],
@@ -104,18 +155,6 @@ impl ChunkLanes {
             u: v(p),
             eps: v(m),
             x: v(m),
-            f: v(m * m),
-            pp: v(m * m),
-            tmp: v(mx * mx),
-            tmp2: v(n * m),
-            h: v(n * m),
-            w: v(n * n),
-            sig: v(n * n),
-            s: v(n * n),
-            kt: v(n * m),
-            nu: v(n),
-            delta: v(m),
-            a: v(m * m),
             code: [0; LANES],
         }
     }
@@ -197,18 +236,15 @@ fn mat_mut<const R: usize, const C: usize>(v: &mut [Lane]) -> &mut [[Lane; C]; R
 /// `c = a b`, `a` `R × S`, `b` `S × T` ([`crate::kernels::mul`] lane-wise).
 #[inline(always)]
 fn mul<const R: usize, const S: usize, const T: usize>(
-    a: &[[Lane; S]; R],
-    b: &[[Lane; T]; S],
-    c: &mut [[Lane; T]; R],
+    a: &[[V; S]; R],
+    b: &[[V; T]; S],
+    c: &mut [[V; T]; R],
 ) {
     for i in 0..R {
         for j in 0..T {
-            let mut acc = ZERO;
+            let mut acc = VZERO;
             for k in 0..S {
-                let (x, y) = (&a[i][k], &b[k][j]);
-                for l in 0..LANES {
-                    acc[l] += x[l] * y[l];
-                }
+                acc = acc + a[i][k] * b[k][j];
             }
             c[i][j] = acc;
         }
@@ -218,18 +254,15 @@ fn mul<const R: usize, const S: usize, const T: usize>(
 /// `c = a bᵀ`, `a` `R × S`, `b` `T × S` ([`crate::kernels::mul_t`] lane-wise).
 #[inline(always)]
 fn mul_t<const R: usize, const S: usize, const T: usize>(
-    a: &[[Lane; S]; R],
-    b: &[[Lane; S]; T],
-    c: &mut [[Lane; T]; R],
+    a: &[[V; S]; R],
+    b: &[[V; S]; T],
+    c: &mut [[V; T]; R],
 ) {
     for i in 0..R {
         for j in 0..T {
-            let mut acc = ZERO;
+            let mut acc = VZERO;
             for k in 0..S {
-                let (x, y) = (&a[i][k], &b[j][k]);
-                for l in 0..LANES {
-                    acc[l] += x[l] * y[l];
-                }
+                acc = acc + a[i][k] * b[j][k];
             }
             c[i][j] = acc;
         }
@@ -239,18 +272,15 @@ fn mul_t<const R: usize, const S: usize, const T: usize>(
 /// `c = aᵀ b` with `a` `S × R` and `b` `S × T`, the sum over `S` in order.
 #[inline(always)]
 fn t_mul<const R: usize, const S: usize, const T: usize>(
-    a: &[[Lane; R]; S],
-    b: &[[Lane; T]; S],
-    c: &mut [[Lane; T]; R],
+    a: &[[V; R]; S],
+    b: &[[V; T]; S],
+    c: &mut [[V; T]; R],
 ) {
     for i in 0..R {
         for j in 0..T {
-            let mut acc = ZERO;
+            let mut acc = VZERO;
             for r in 0..S {
-                let (x, y) = (&a[r][i], &b[r][j]);
-                for l in 0..LANES {
-                    acc[l] += x[l] * y[l];
-                }
+                acc = acc + a[r][i] * b[r][j];
             }
             c[i][j] = acc;
         }
@@ -261,36 +291,29 @@ fn t_mul<const R: usize, const S: usize, const T: usize>(
 /// ([`cito_model::dense::cholesky_in_place`] lane-wise); the lanes with a pivot that
 /// is not positive and finite become `bad` (their values are then meaningless).
 #[inline(always)]
-fn cholesky<const N: usize>(a: &mut [[Lane; N]; N]) -> [bool; LANES] {
+fn cholesky<const N: usize>(a: &mut [[V; N]; N]) -> [bool; LANES] {
     let mut bad = [false; LANES];
     for j in 0..N {
         let mut d = a[j][j];
         for k in 0..j {
             let r = a[j][k];
-            for l in 0..LANES {
-                d[l] -= r[l] * r[l];
-            }
+            d = d - r * r;
         }
+        let ds = d.store();
         for l in 0..LANES {
-            bad[l] |= d[l].is_nan() | (d[l] <= 0.0) | d[l].is_infinite();
-            d[l] = d[l].sqrt();
+            bad[l] |= ds[l].is_nan() | (ds[l] <= 0.0) | ds[l].is_infinite();
         }
+        let d = d.sqrt();
         a[j][j] = d;
         for i in (j + 1)..N {
             let mut s = a[i][j];
             for k in 0..j {
-                let (x, y) = (a[i][k], a[j][k]);
-                for l in 0..LANES {
-                    s[l] -= x[l] * y[l];
-                }
+                s = s - a[i][k] * a[j][k];
             }
-            for l in 0..LANES {
-                s[l] /= d[l];
-            }
-            a[i][j] = s;
+            a[i][j] = s / d;
         }
         for i in 0..j {
-            a[i][j] = ZERO;
+            a[i][j] = VZERO;
         }
     }
     bad
@@ -299,35 +322,21 @@ fn cholesky<const N: usize>(a: &mut [[Lane; N]; N]) -> [bool; LANES] {
 /// Solves `(L Lᵀ) X = B` in place for `B` `N × T` ([`crate::kernels::cholesky_solve`]
 /// lane-wise).
 #[inline(always)]
-fn cholesky_solve<const N: usize, const T: usize>(chol: &[[Lane; N]; N], b: &mut [[Lane; T]; N]) {
+fn cholesky_solve<const N: usize, const T: usize>(chol: &[[V; N]; N], b: &mut [[V; T]; N]) {
     for col in 0..T {
         for i in 0..N {
             let mut s = b[i][col];
             for k in 0..i {
-                let (x, y) = (chol[i][k], b[k][col]);
-                for l in 0..LANES {
-                    s[l] -= x[l] * y[l];
-                }
+                s = s - chol[i][k] * b[k][col];
             }
-            let d = chol[i][i];
-            for l in 0..LANES {
-                s[l] /= d[l];
-            }
-            b[i][col] = s;
+            b[i][col] = s / chol[i][i];
         }
         for i in (0..N).rev() {
             let mut s = b[i][col];
             for k in (i + 1)..N {
-                let (x, y) = (chol[k][i], b[k][col]);
-                for l in 0..LANES {
-                    s[l] -= x[l] * y[l];
-                }
+                s = s - chol[k][i] * b[k][col];
             }
-            let d = chol[i][i];
-            for l in 0..LANES {
-                s[l] /= d[l];
-            }
-            b[i][col] = s;
+            b[i][col] = s / chol[i][i];
         }
     }
 }
@@ -335,156 +344,123 @@ fn cholesky_solve<const N: usize, const T: usize>(chol: &[[Lane; N]; N], b: &mut
 /// The Riccati algebra of one chunk after the model calls (the prediction from
 /// `sc.io.drift` and `sc.p`, the update from the linearisation in `sc.io.potential`),
 /// then the draw `x ← x̂⁺ + chol(P⁺) ε`: leaves `x̂⁺`, `P⁺`, `u` and the drawn `x`
-/// in the scratch and each lane's failure code in `sc.code`.
+/// in the scratch and each lane's failure code in `sc.code`. The intermediates are
+/// local [`V`] matrices; the inputs are loaded and the results stored once.
 #[inline(never)]
 fn riccati_lanes<const M: usize, const N: usize>(c: &LaneConsts, sc: &mut ChunkLanes) {
-    let dt = c.dt;
+    let vdt = V::splat(c.dt);
     let mut code = [0u64; LANES];
     // The drift's columns: x and f (not needed here), ∂f/∂x, x̂⁻.
     let io_d = &lanes(&sc.io.drift)[2 * M..];
-    let jac = mat::<M, M>(io_d);
-    let xm = mat::<1, M>(&io_d[M * M..]);
+    let jac = vload(mat::<M, M>(io_d));
+    let xm = mat::<1, M>(&io_d[M * M..])[0];
     let io_p = lanes(&sc.io.potential);
-    let l_res = mat::<1, N>(io_p);
+    let l_res = mat::<1, N>(io_p)[0];
     let dl = mat::<N, M>(&io_p[N..]);
     let v = io_p[N + N * M];
-    let g = mat::<N, 1>(&io_p[N + N * M + 1..]);
-    let w_in = mat::<N, N>(&io_p[2 * N + N * M + 1..]);
-    let xu = mat_mut::<1, M>(&mut sc.xu);
-    let f = mat_mut::<M, M>(&mut sc.f);
-    let p = mat_mut::<M, M>(&mut sc.p);
-    let pp = mat_mut::<M, M>(&mut sc.pp);
-    let tmp = mat_mut::<M, M>(&mut sc.tmp);
-    let hp = mat_mut::<N, M>(&mut sc.tmp2);
-    let h = mat_mut::<N, M>(&mut sc.h);
-    let w = mat_mut::<N, N>(&mut sc.w);
-    let sig = mat_mut::<N, N>(&mut sc.sig);
-    let s = mat_mut::<N, N>(&mut sc.s);
-    let kt = mat_mut::<N, M>(&mut sc.kt);
-    let nu = mat_mut::<N, 1>(&mut sc.nu);
-    let delta = mat_mut::<1, M>(&mut sc.delta);
-    let a = mat_mut::<M, M>(&mut sc.a);
-    let x = mat_mut::<1, M>(&mut sc.x);
-    let eps = mat::<1, M>(&sc.eps);
+    let g = vload(mat::<N, 1>(&io_p[N + N * M + 1..]));
+    let mut w = vload(mat::<N, N>(&io_p[2 * N + N * M + 1..]));
+    let mut p = vload(mat::<M, M>(&sc.p));
+    let mut f = [[VZERO; M]; M];
+    let mut pp = [[VZERO; M]; M];
+    let mut tmp = [[VZERO; M]; M];
+    let mut a = [[VZERO; M]; M];
+    let mut hp = [[VZERO; M]; N];
+    let mut sig = [[VZERO; N]; N];
+    let mut s = [[VZERO; N]; N];
+    let mut nu = [[VZERO; 1]; N];
     // Prediction: x̂⁻ is xm (computed before the potential's call); F = I + J Δt.
-    xu[0] = xm[0];
     for i in 0..M {
         for j in 0..M {
-            let diag = if i == j { 1.0 } else { 0.0 };
-            for l in 0..LANES {
-                f[i][j][l] = diag + jac[i][j][l] * dt;
-            }
+            let diag = V::splat(if i == j { 1.0 } else { 0.0 });
+            f[i][j] = diag + jac[i][j] * vdt;
         }
     }
-    mul::<M, M, M>(f, p, tmp);
-    mul_t::<M, M, M>(tmp, f, pp);
+    mul::<M, M, M>(&f, &p, &mut tmp);
+    mul_t::<M, M, M>(&tmp, &f, &mut pp);
     for i in 0..M {
         for j in 0..M {
-            let q = c.qdt[i * M + j];
-            for l in 0..LANES {
-                pp[i][j][l] += q;
-            }
+            pp[i][j] = pp[i][j] + V::splat(c.qdt[i * M + j]);
         }
     }
     // The linearisation's checks, in the per-path kernel's order.
-    fail(&mut code, not_finite(&l_res[0]), CODE_NON_FINITE);
+    fail(&mut code, not_finite(&l_res), CODE_NON_FINITE);
     fail(&mut code, v.map(f64::is_nan), CODE_NON_FINITE);
     fail(&mut code, v.map(f64::is_infinite), CODE_DOMAIN);
-    for r in 0..N {
-        for j in 0..M {
-            for l in 0..LANES {
-                h[r][j][l] = -dl[r][j][l];
-            }
-        }
-    }
+    // H = −∂l/∂x (negated lane by lane: a sign flip, as in the scalar kernel).
+    let h: [[V; M]; N] =
+        std::array::from_fn(|r| std::array::from_fn(|j| V::load(&dl[r][j].map(|x| -x))));
     // Σ_ν = W⁻¹.
-    *w = *w_in;
-    let bad = cholesky::<N>(w);
+    let bad = cholesky::<N>(&mut w);
     fail(&mut code, bad, CODE_NOT_PD);
-    for i in 0..N {
-        for j in 0..N {
-            sig[i][j] = [if i == j { 1.0 } else { 0.0 }; LANES];
-        }
+    for (i, row) in sig.iter_mut().enumerate() {
+        row[i] = V::splat(1.0);
     }
-    cholesky_solve::<N, N>(w, sig);
+    cholesky_solve::<N, N>(&w, &mut sig);
     // S = Σ_ν/Δt + H P⁻ Hᵀ, with hp = H P⁻ (N × M).
-    mul::<N, M, M>(h, pp, hp);
-    mul_t::<N, M, N>(hp, h, s);
+    mul::<N, M, M>(&h, &pp, &mut hp);
+    mul_t::<N, M, N>(&hp, &h, &mut s);
     for i in 0..N {
         for j in 0..N {
-            for l in 0..LANES {
-                s[i][j][l] += sig[i][j][l] / dt;
-            }
+            s[i][j] = s[i][j] + sig[i][j] / vdt;
         }
     }
-    let bad = cholesky::<N>(s);
+    let bad = cholesky::<N>(&mut s);
     fail(&mut code, bad, CODE_NOT_PD);
     // Kᵀ = S⁻¹ H P⁻ (N × M).
-    *kt = *hp;
-    cholesky_solve::<N, M>(s, kt);
+    let mut kt = hp;
+    cholesky_solve::<N, M>(&s, &mut kt);
     // ν = Σ_ν g; δ = K ν; u = G δ; x̂⁺ = x̂⁻ + δ.
-    mul::<N, N, 1>(sig, g, nu);
-    for i in 0..M {
-        let mut acc = ZERO;
+    mul::<N, N, 1>(&sig, &g, &mut nu);
+    let delta: [V; M] = std::array::from_fn(|i| {
+        let mut acc = VZERO;
         for r in 0..N {
-            let (x, y) = (kt[r][i], nu[r][0]);
-            for l in 0..LANES {
-                acc[l] += x[l] * y[l];
-            }
+            acc = acc + kt[r][i] * nu[r][0];
         }
-        delta[0][i] = acc;
-    }
+        acc
+    });
     for i in 0..c.p {
-        let mut acc = ZERO;
+        let mut acc = VZERO;
         for k in 0..M {
-            let gk = c.g[i * M + k];
-            for l in 0..LANES {
-                acc[l] += gk * delta[0][k][l];
-            }
+            acc = acc + V::splat(c.g[i * M + k]) * delta[k];
         }
-        sc.u[i] = acc;
+        sc.u[i] = acc.store();
     }
-    for i in 0..M {
-        for l in 0..LANES {
-            xu[0][i][l] += delta[0][i][l];
-        }
-    }
+    let xu: [Lane; M] = std::array::from_fn(|i| (V::load(&xm[i]) + delta[i]).store());
     // A = I − K H;  P⁺ = A P⁻ Aᵀ + K (Σ_ν/Δt) Kᵀ.
-    t_mul::<M, N, M>(kt, h, a);
+    t_mul::<M, N, M>(&kt, &h, &mut a);
     for i in 0..M {
         for j in 0..M {
-            let diag = if i == j { 1.0 } else { 0.0 };
-            for l in 0..LANES {
-                a[i][j][l] = diag - a[i][j][l];
-            }
+            let diag = V::splat(if i == j { 1.0 } else { 0.0 });
+            a[i][j] = diag - a[i][j];
         }
     }
-    mul::<M, M, M>(a, pp, tmp);
-    mul_t::<M, M, M>(tmp, a, p);
+    mul::<M, M, M>(&a, &pp, &mut tmp);
+    mul_t::<M, M, M>(&tmp, &a, &mut p);
     // hp = Σ_ν Kᵀ (N × M), then Σ_r Kᵀ[r, i] hp[r, j] into a.
-    mul::<N, N, M>(sig, kt, hp);
-    t_mul::<M, N, M>(kt, hp, a);
+    mul::<N, N, M>(&sig, &kt, &mut hp);
+    t_mul::<M, N, M>(&kt, &hp, &mut a);
     for i in 0..M {
         for j in 0..M {
-            for l in 0..LANES {
-                p[i][j][l] += a[i][j][l] / dt;
-            }
+            p[i][j] = p[i][j] + a[i][j] / vdt;
         }
     }
     for i in 0..M {
         for j in 0..i {
-            let (lo, up) = (p[i][j], p[j][i]);
-            let mut v = ZERO;
-            for l in 0..LANES {
-                v[l] = 0.5 * (lo[l] + up[l]);
-            }
+            let v = V::splat(0.5) * (p[i][j] + p[j][i]);
             p[i][j] = v;
             p[j][i] = v;
         }
     }
-    let mut bad = not_finite(&xu[0]);
+    let p_out = mat_mut::<M, M>(&mut sc.p);
+    for i in 0..M {
+        for j in 0..M {
+            p_out[i][j] = p[i][j].store();
+        }
+    }
+    let mut bad = not_finite(&xu);
     let bu = not_finite(&sc.u[..c.p]);
-    for row in p.iter() {
+    for row in p_out.iter() {
         let br = not_finite(row);
         for l in 0..LANES {
             bad[l] |= br[l];
@@ -494,25 +470,28 @@ fn riccati_lanes<const M: usize, const N: usize>(c: &LaneConsts, sc: &mut ChunkL
         bad[l] |= bu[l];
     }
     fail(&mut code, bad, CODE_NON_FINITE);
-    // The draw x ← x̂⁺ + chol(P⁺) ε (`add_lower_times` with scale 1, lane-wise).
-    *a = *p;
-    let bad = cholesky::<M>(a);
+    // The draw x ← x̂⁺ + chol(P⁺) ε (`add_lower_times` with scale 1, lane by lane).
+    a = p;
+    let bad = cholesky::<M>(&mut a);
     fail(&mut code, bad, CODE_NOT_PD);
-    x[0] = xu[0];
+    let eps = mat::<1, M>(&sc.eps)[0];
+    let mut x = xu;
     for r in 0..M {
         for j in 0..=r {
-            let (coef, e) = (a[r][j], eps[0][j]);
+            let (coef, e) = (a[r][j].store(), eps[j]);
             for l in 0..LANES {
                 let a = coef[l] * 1.0;
-                x[0][r][l] = if a != 0.0 {
-                    x[0][r][l] + a * e[l]
+                x[r][l] = if a != 0.0 {
+                    x[r][l] + a * e[l]
                 } else {
-                    x[0][r][l]
+                    x[r][l]
                 };
             }
         }
     }
-    fail(&mut code, not_finite(&x[0]), CODE_NON_FINITE);
+    fail(&mut code, not_finite(&x), CODE_NON_FINITE);
+    sc.xu[..M].copy_from_slice(&xu);
+    sc.x[..M].copy_from_slice(&x);
     sc.code = code;
 }
 
