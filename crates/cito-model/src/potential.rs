@@ -31,6 +31,7 @@ use crate::error::{
 };
 use crate::traits::{
     At, LinearizationMut, LinearizationShape, Potential, linearize_block_per_point,
+    per_point_gradient_block,
 };
 
 /// A target `d(t)` for the quadratic and double-well potentials.
@@ -127,6 +128,35 @@ impl QuadraticForm {
         let n = self.n;
         for i in 0..n {
             out[i] = (0..n).map(|j| self.w[i * n + j] * l[j]).sum();
+        }
+    }
+
+    /// `g = W l` and `v = ½ lᵀ W l` for `np` points in structure-of-arrays layout,
+    /// bit for bit [`gradient`](Self::gradient) (its sums start at −0.0) and
+    /// [`value`](Self::value): `value`'s inner sums start at +0.0 instead, which
+    /// can change only the sign of a zero, and `s = 0.0 + Σ lᵢ (W l)ᵢ` is the same
+    /// for either sign (starting at +0.0, `s` is never −0.0).
+    pub(crate) fn value_gradient_block(&self, np: usize, l: &[f64], v: &mut [f64], g: &mut [f64]) {
+        let r = self.n;
+        let (l, g, v) = (&l[..r * np], &mut g[..r * np], &mut v[..np]);
+        for j in 0..r {
+            let gj = &mut g[j * np..(j + 1) * np];
+            gj.fill(-0.0);
+            for k in 0..r {
+                let a = self.w[j * r + k];
+                for (gi, li) in gj.iter_mut().zip(&l[k * np..(k + 1) * np]) {
+                    *gi += a * li;
+                }
+            }
+        }
+        v.fill(0.0);
+        for j in 0..r {
+            for ((vi, li), gi) in v.iter_mut().zip(&l[j * np..]).zip(&g[j * np..(j + 1) * np]) {
+                *vi += li * gi;
+            }
+        }
+        for vi in v.iter_mut() {
+            *vi *= 0.5;
         }
     }
 
@@ -275,6 +305,29 @@ impl Potential for QuadraticTarget {
     }
     fn value_is_quadratic(&self) -> bool {
         true
+    }
+    fn gradient_block(
+        &self,
+        at: At,
+        m: usize,
+        xs: &[f64],
+        np: usize,
+        l: &mut [f64],
+        v: &mut [f64],
+        g: &mut [f64],
+    ) {
+        let r = self.form.n;
+        if r > BLOCK_DIM || r > m {
+            return per_point_gradient_block(self, at, m, xs, np, l, v, g);
+        }
+        let mut d = [0.0; BLOCK_DIM];
+        self.target.eval(at.t, &mut d[..r]);
+        for j in 0..r {
+            for (l, x) in l[j * np..(j + 1) * np].iter_mut().zip(&xs[j * np..]) {
+                *l = x - d[j];
+            }
+        }
+        self.form.value_gradient_block(np, l, v, g);
     }
     fn value_block(&self, at: At, m: usize, xs: &[f64], n: usize, out: &mut [f64]) {
         if m != 2 {
@@ -547,6 +600,22 @@ pub trait Measurement: Send + Sync {
     fn is_linear(&self) -> bool {
         false
     }
+    /// `out[j * np + i] = h_j(x_i)` for `np` points in structure-of-arrays layout
+    /// (`xs[c * np + i]`, `m` the state dimension): the values of
+    /// [`eval`](Self::eval) point by point (the default).
+    fn eval_block(&self, m: usize, xs: &[f64], np: usize, out: &mut [f64]) {
+        let n = self.dim();
+        let (mut x, mut h) = (vec![0.0; m], vec![0.0; n]);
+        for i in 0..np {
+            for c in 0..m {
+                x[c] = xs[c * np + i];
+            }
+            self.eval(&x, &mut h);
+            for j in 0..n {
+                out[j * np + i] = h[j];
+            }
+        }
+    }
 }
 
 /// `h(x) = C x` (`C` is `n × m`).
@@ -579,6 +648,20 @@ impl Measurement for LinearMeasurement {
     }
     fn jacobian(&self, _: &[f64], out: &mut [f64]) {
         out.copy_from_slice(&self.c);
+    }
+    /// `C x` across the points, each sum in the order of [`eval`](Measurement::eval)
+    /// (a float `sum` starts at −0.0).
+    fn eval_block(&self, _: usize, xs: &[f64], np: usize, out: &mut [f64]) {
+        for i in 0..self.n {
+            let oi = &mut out[i * np..(i + 1) * np];
+            oi.fill(-0.0);
+            for j in 0..self.m {
+                let c = self.c[i * self.m + j];
+                for (o, x) in oi.iter_mut().zip(&xs[j * np..(j + 1) * np]) {
+                    *o += c * x;
+                }
+            }
+        }
     }
     fn curvature(&self, _: &[f64], _: &[f64], out: &mut [f64]) {
         out.fill(0.0);
@@ -778,6 +861,32 @@ impl<H: Measurement> Potential for Observation<H> {
     }
     fn hessian(&self, _: At, _: &[f64], out: &mut [f64]) {
         out.copy_from_slice(&self.form.w);
+    }
+    fn gradient_block(
+        &self,
+        at: At,
+        m: usize,
+        xs: &[f64],
+        np: usize,
+        l: &mut [f64],
+        v: &mut [f64],
+        g: &mut [f64],
+    ) {
+        let n = self.form.n;
+        let l = &mut l[..n * np];
+        self.h.eval_block(m, xs, np, l);
+        let Some(y) = self.observation(at.step) else {
+            l.fill(f64::NAN);
+            return;
+        };
+        for (j, y) in y.iter().enumerate() {
+            let angle = self.h.is_angle(j);
+            for l in &mut l[j * np..(j + 1) * np] {
+                let r = y - *l;
+                *l = if angle { wrap_angle(r) } else { r };
+            }
+        }
+        self.form.value_gradient_block(np, l, v, g);
     }
     fn residual_is_affine(&self) -> bool {
         // A wrapped angle is not affine, even of a linear `h`.

@@ -319,6 +319,28 @@ pub trait Potential: Send + Sync {
             }
         });
     }
+    /// `l`, `V` and `∇_l V` at `n` points in structure-of-arrays layout (`xs[c * n + i]`,
+    /// `m` the state dimension; `l[j * n + i]`, `v[i]`, `g[j * n + i]`): the values of
+    /// [`residual`](Self::residual), [`value`](Self::value) and
+    /// [`gradient`](Self::gradient) point by point, without the Jacobian and Hessian
+    /// of [`linearize_block`](Self::linearize_block) (the shared-covariance
+    /// closed-loop sampler needs only these). Where `l` is not finite `v` and `g` are
+    /// unspecified, and where `V` is not finite `g` is: callers check `l`, then `V`.
+    /// The default goes point by point (storing NaN in the unspecified places);
+    /// built-ins override it to vectorise across the points.
+    #[allow(clippy::too_many_arguments)]
+    fn gradient_block(
+        &self,
+        at: At,
+        m: usize,
+        xs: &[f64],
+        n: usize,
+        l: &mut [f64],
+        v: &mut [f64],
+        g: &mut [f64],
+    ) {
+        per_point_gradient_block(self, at, m, xs, n, l, v, g);
+    }
     /// The linearisation of the potential at `n` points in structure-of-arrays
     /// layout (`xs[c * n + i]`, `m` the state dimension): `l`, `∂l/∂x`, `V`, `∇_l V`
     /// and `∇²_l V` of every point, into `out` (see [`LinearizationMut`]).
@@ -346,6 +368,45 @@ pub trait Potential: Send + Sync {
         linearize_block_per_point(self, at, m, xs, n, out);
         LinearizationShape::default()
     }
+}
+
+/// The default [`Potential::gradient_block`]: the scalar methods point by point.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn per_point_gradient_block<P: Potential + ?Sized>(
+    p: &P,
+    at: At,
+    m: usize,
+    xs: &[f64],
+    n: usize,
+    l: &mut [f64],
+    v: &mut [f64],
+    g: &mut [f64],
+) {
+    let r = p.residual_dim();
+    with_scratch(m + 2 * r, |buf| {
+        let (x, rest) = buf.split_at_mut(m);
+        let (lp, gp) = rest.split_at_mut(r);
+        for i in 0..n {
+            for c in 0..m {
+                x[c] = xs[c * n + i];
+            }
+            p.residual(at, x, lp);
+            let mut vi = f64::NAN;
+            if lp.iter().all(|c| c.is_finite()) {
+                vi = p.value(at, lp);
+            }
+            if vi.is_finite() {
+                p.gradient(at, lp, gp);
+            } else {
+                gp.fill(f64::NAN);
+            }
+            v[i] = vi;
+            for j in 0..r {
+                l[j * n + i] = lp[j];
+                g[j * n + i] = gp[j];
+            }
+        }
+    });
 }
 
 /// The default [`Potential::linearize_block`]: the scalar methods point by point.

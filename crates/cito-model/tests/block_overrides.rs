@@ -1,5 +1,6 @@
 //! Every block override of the built-ins (`Drift::eval_block`, `euler_block`,
-//! `eval_jacobian_block`; `Potential::value_block`, `linearize_block`) gives the
+//! `eval_jacobian_block`; `Potential::value_block`, `gradient_block`,
+//! `linearize_block`; `Measurement::eval_block` through the observation) gives the
 //! same bits as the trait's per-path default, on random inputs (a fixed-seed
 //! xorshift generator, `n = 7` paths, several times and steps).
 //!
@@ -193,13 +194,63 @@ fn check_potential_in(
             step: trial % steps,
             t: rng.in_range(-5.0, 50.0),
         };
-        let xs = rng.vec(m * N, lo, hi);
+        let mut xs = rng.vec(m * N, lo, hi);
+        if trial == 0 {
+            // Signed zeros: the log barrier's edge, products with zero.
+            for (k, x) in xs.iter_mut().enumerate() {
+                *x = if k % 2 == 0 { 0.0 } else { -0.0 };
+            }
+        }
         let what = |s: &str| format!("{name} {s} trial {trial} step {}", at.step);
 
         let (mut va, mut vb) = (vec![0.0; N], vec![0.0; N]);
         p.value_block(at, m, &xs, N, &mut va);
         per.value_block(at, m, &xs, N, &mut vb);
         assert_bits(&what("value_block"), &va, &vb);
+
+        // gradient_block: `l` always, `V` where `l` is finite, `∇V` where `V` is; and
+        // the default itself against the scalar methods.
+        let (mut la, mut vga, mut ga) = (vec![0.0; r * N], vec![0.0; N], vec![0.0; r * N]);
+        let (mut lb, mut vgb, mut gb) = (vec![0.0; r * N], vec![0.0; N], vec![0.0; r * N]);
+        p.gradient_block(at, m, &xs, N, &mut la, &mut vga, &mut ga);
+        per.gradient_block(at, m, &xs, N, &mut lb, &mut vgb, &mut gb);
+        assert_bits(&what("gradient_block l"), &la, &lb);
+        for i in 0..N {
+            let x: Vec<f64> = (0..m).map(|c| xs[c * N + i]).collect();
+            let mut l = vec![0.0; r];
+            p.residual(at, &x, &mut l);
+            let l_b: Vec<f64> = (0..r).map(|j| lb[j * N + i]).collect();
+            assert_bits(
+                &what(&format!("gradient_block default l path {i}")),
+                &l_b,
+                &l,
+            );
+            if !l.iter().all(|v| v.is_finite()) {
+                continue;
+            }
+            let v = p.value(at, &l);
+            assert_bits(
+                &what(&format!("gradient_block V path {i}")),
+                &[vga[i]],
+                &[v],
+            );
+            assert_bits(
+                &what(&format!("gradient_block default V path {i}")),
+                &[vgb[i]],
+                &[v],
+            );
+            if v.is_finite() {
+                let mut g = vec![0.0; r];
+                p.gradient(at, &l, &mut g);
+                let at_i = |s: &[f64]| (0..r).map(|j| s[j * N + i]).collect::<Vec<_>>();
+                assert_bits(&what(&format!("gradient_block g path {i}")), &at_i(&ga), &g);
+                assert_bits(
+                    &what(&format!("gradient_block default g path {i}")),
+                    &at_i(&gb),
+                    &g,
+                );
+            }
+        }
 
         let bufs = |_: ()| {
             (

@@ -12,6 +12,9 @@ use cito_model::{ItoModel, Model, ModelSpec};
 use cito_samplers::closed_loop::{ClosedLoop, ClosedLoopBlock, Covariance};
 use cito_samplers::{BlockRange, Sampler};
 
+/// Paths per block: more than two of the shared kernel's chunks of 64, and a tail.
+const N: usize = 150;
+
 fn spec(m: usize, mean: f64) -> ModelSpec {
     let names = (1..=m).map(|i| format!("x{i}")).collect();
     let eye = |s: f64| -> Vec<f64> {
@@ -48,7 +51,7 @@ fn largest_difference<M: Model>(model: &M, steps: usize) -> f64 {
     let range = BlockRange {
         seed: 5,
         first_path: 0,
-        n: 50,
+        n: N,
     };
     let per_path = ClosedLoop::new(model, true).unwrap();
     let shared = ClosedLoop::with_covariance(model, true, Covariance::Shared).unwrap();
@@ -59,8 +62,8 @@ fn largest_difference<M: Model>(model: &M, steps: usize) -> f64 {
         per_path.step(model, &mut a, k, false).unwrap();
         shared.step(model, &mut b, k, false).unwrap();
         let ((xa, _, ua, la), (xb, _, ub, lb)) = (a.raw_state(), b.raw_state());
-        // Paths live in both runs (`x` and `u` hold columns of `n = 50`).
-        let both = |i: usize| la[i % 50] && lb[i % 50];
+        // Paths live in both runs (`x` and `u` hold columns of `n = N`).
+        let both = |i: usize| la[i % N] && lb[i % N];
         let scale = xa.iter().fold(1e-300f64, |s, v| s.max(v.abs()));
         for (i, (u, v)) in xa.iter().zip(xb).enumerate() {
             if both(i) {
@@ -82,7 +85,7 @@ fn a_live<M: Model>(model: &M) -> bool {
     let range = BlockRange {
         seed: 5,
         first_path: 0,
-        n: 50,
+        n: N,
     };
     let mut b: ClosedLoopBlock = shared.init(model, range);
     (0..40).all(|k| shared.step(model, &mut b, k, true).is_ok())

@@ -26,6 +26,10 @@ use crate::{FailureKind, SampleError};
 use cito_model::dense::add_lower_times;
 use cito_model::{Drift, Model, Potential};
 
+/// Paths per chunk of the per-path part: its structure-of-arrays scratch
+/// (`(3m + 2n + p + 1) · CHUNK` values) stays in the L1/L2 cache at m = 40.
+const CHUNK: usize = 64;
+
 /// The shared state of one block: `(m_k, P_k)`, the step's gain and the scratch.
 #[derive(Debug, Clone)]
 pub(super) struct SharedGain {
@@ -37,15 +41,17 @@ pub(super) struct SharedGain {
     /// `chol(P⁺)` of the step (`m × m`, lower).
     chol: Vec<f64>,
     scratch: Scratch,
-    /// Per-path scratch: `f` for the block, `x̂⁻`, `l`, `∇V`, `δ`.
+    /// `f` for the block.
     f: Vec<f64>,
-    xm: Vec<f64>,
+    /// One chunk of paths, structure of arrays (`[c * CHUNK + i]`): `x̂⁻` and then
+    /// the new state, `l`, `V`, `∇V`, `δ`, the normals and the controls.
+    x: Vec<f64>,
     l: Vec<f64>,
+    v: Vec<f64>,
     g: Vec<f64>,
     delta: Vec<f64>,
-    x: Vec<f64>,
-    /// The path's normals.
     e: Vec<f64>,
+    u: Vec<f64>,
 }
 
 impl SharedGain {
@@ -59,12 +65,13 @@ impl SharedGain {
             chol: vec![0.0; m * m],
             scratch: Scratch::new(m, n_res, p),
             f: vec![0.0; m * nb],
-            xm: vec![0.0; m],
-            l: vec![0.0; n_res],
-            g: vec![0.0; n_res],
-            delta: vec![0.0; m],
-            x: vec![0.0; m],
-            e: vec![0.0; m],
+            x: vec![0.0; m * CHUNK],
+            l: vec![0.0; n_res * CHUNK],
+            v: vec![0.0; CHUNK],
+            g: vec![0.0; n_res * CHUNK],
+            delta: vec![0.0; m * CHUNK],
+            e: vec![0.0; m * CHUNK],
+            u: vec![0.0; p * CHUNK],
         }
     }
 
@@ -109,49 +116,61 @@ impl SharedGain {
     }
 }
 
-/// One path's step with the shared gain from `x̂⁻` in `sh.xm` and its normals in
-/// `sh.e`: leaves the new state in `sh.x` and the control in `u`.
-#[inline(always)]
-fn shared_path<P: Potential>(
+/// The step of `c ≤ CHUNK` paths with the shared gain, from `x̂⁻` in `sh.x` and
+/// their normals in `sh.e` (structure of arrays with stride `c`): leaves the new
+/// states in `sh.x`, the controls in `sh.u`, and the failure of each path that
+/// fails in `failed`. Each path's sums run in the order of the per-path formulas
+/// (`δ = (K Σ_ν) ∇V`, `u = G δ`, `x = x̂⁻ + δ + chol(P⁺) ε`), so vectorising across
+/// the paths changes no bit.
+fn shared_chunk<P: Potential>(
     pot: &P,
     at: cito_model::At,
     control: &[f64],
     sh: &mut SharedGain,
-    u: &mut [f64],
-) -> Result<(), FailureKind> {
-    let (m, n) = (sh.xm.len(), sh.l.len());
-    pot.residual(at, &sh.xm, &mut sh.l);
-    if !sh.l.iter().all(|v| v.is_finite()) {
-        return Err(FailureKind::NonFinite);
+    c: usize,
+    failed: &mut [Option<FailureKind>],
+) {
+    let (m, n, p) = (sh.mean.len(), sh.l.len() / CHUNK, sh.u.len() / CHUNK);
+    let (x, l, v, g) = (&mut sh.x[..m * c], &mut sh.l, &mut sh.v, &mut sh.g);
+    pot.gradient_block(at, m, x, c, l, v, g);
+    for (i, f) in failed[..c].iter_mut().enumerate() {
+        *f = if !(0..n).all(|j| l[j * c + i].is_finite()) || v[i].is_nan() {
+            Some(FailureKind::NonFinite)
+        } else if v[i].is_infinite() {
+            Some(FailureKind::Domain)
+        } else {
+            None
+        };
     }
-    let v = pot.value(at, &sh.l);
-    if v.is_nan() {
-        return Err(FailureKind::NonFinite);
-    }
-    if v.is_infinite() {
-        return Err(FailureKind::Domain);
-    }
-    pot.gradient(at, &sh.l, &mut sh.g);
     for a in 0..m {
-        let mut acc = 0.0;
+        let da = &mut sh.delta[a * c..(a + 1) * c];
+        da.fill(0.0);
         for j in 0..n {
-            acc += sh.gain[a * n + j] * sh.g[j];
+            let k = sh.gain[a * n + j];
+            for (d, gj) in da.iter_mut().zip(&g[j * c..(j + 1) * c]) {
+                *d += k * gj;
+            }
         }
-        sh.delta[a] = acc;
-        sh.x[a] = sh.xm[a] + acc;
+        for (x, d) in x[a * c..(a + 1) * c].iter_mut().zip(da.iter()) {
+            *x += d;
+        }
     }
-    for (c, u) in u.iter_mut().enumerate() {
-        let mut acc = 0.0;
+    for r in 0..p {
+        let ur = &mut sh.u[r * c..(r + 1) * c];
+        ur.fill(0.0);
         for a in 0..m {
-            acc += control[c * m + a] * sh.delta[a];
+            let k = control[r * m + a];
+            for (u, d) in ur.iter_mut().zip(&sh.delta[a * c..(a + 1) * c]) {
+                *u += k * d;
+            }
         }
-        *u = acc;
     }
-    add_lower_times(&mut sh.x, &sh.chol, 1.0, &sh.e, m, 1);
-    if !sh.x.iter().all(|v| v.is_finite()) {
-        return Err(FailureKind::NonFinite);
+    add_lower_times(x, &sh.chol, 1.0, &sh.e[..m * c], m, c);
+    for (i, f) in failed[..c].iter_mut().enumerate() {
+        if f.is_none() && !(0..m).all(|a| x[a * c + i].is_finite()) {
+            *f = Some(FailureKind::NonFinite);
+        }
     }
-    Ok(())
 }
 
 impl ClosedLoopBlock {
@@ -192,7 +211,9 @@ impl ClosedLoopBlock {
         result
     }
 
-    /// The per-path part of [`step_shared`](Self::step_shared).
+    /// The per-path part of [`step_shared`](Self::step_shared), [`CHUNK`] paths at
+    /// a time. Dead paths run along on their last state; their results are not
+    /// stored.
     fn shared_paths<M: Model>(
         &mut self,
         model: &M,
@@ -208,33 +229,40 @@ impl ClosedLoopBlock {
         model
             .drift()
             .eval_block(spec.time(k), &self.x, nb, &mut sh.f);
-        let mut u = vec![0.0; p];
-        for i in 0..nb {
-            if !self.live[i] {
-                continue;
-            }
+        let mut failed = [None; CHUNK];
+        for i0 in (0..nb).step_by(CHUNK) {
+            let c = CHUNK.min(nb - i0);
             for a in 0..m {
-                sh.xm[a] = self.x[a * nb + i] + sh.f[a * nb + i] * dt;
-                sh.e[a] = self.eps[a * nb + i];
-            }
-            match shared_path(pot, at, &setup.control, sh, &mut u) {
-                Ok(()) => {
-                    for a in 0..m {
-                        self.x[a * nb + i] = sh.x[a];
-                    }
-                    for (c, &v) in u.iter().enumerate() {
-                        self.u[c * nb + i] = v;
-                    }
+                let (row, lane) = (a * nb + i0, a * c);
+                for i in 0..c {
+                    sh.x[lane + i] = self.x[row + i] + sh.f[row + i] * dt;
+                    sh.e[lane + i] = self.eps[row + i];
                 }
-                Err(kind) => {
-                    self.live[i] = false;
-                    self.n_failed += 1;
-                    if strict {
-                        return Err(SampleError::PathFailed {
-                            step: k + 1,
-                            path: self.range.first_path + i as u64,
-                            kind,
-                        });
+            }
+            shared_chunk(pot, at, &setup.control, sh, c, &mut failed);
+            for i in 0..c {
+                if !self.live[i0 + i] {
+                    continue;
+                }
+                match failed[i] {
+                    None => {
+                        for a in 0..m {
+                            self.x[a * nb + i0 + i] = sh.x[a * c + i];
+                        }
+                        for r in 0..p {
+                            self.u[r * nb + i0 + i] = sh.u[r * c + i];
+                        }
+                    }
+                    Some(kind) => {
+                        self.live[i0 + i] = false;
+                        self.n_failed += 1;
+                        if strict {
+                            return Err(SampleError::PathFailed {
+                                step: k + 1,
+                                path: self.range.first_path + (i0 + i) as u64,
+                                kind,
+                            });
+                        }
                     }
                 }
             }
