@@ -27,18 +27,7 @@ fn meta<'a>(m: &'a [(String, String)], key: &str) -> &'a str {
 /// seed 1) passes with exit 0, every case and statistic listed.
 #[test]
 fn exact_suite_passes_at_ci_size() {
-    let s = suite("exact.toml");
-    let o = cito(&[
-        "validate",
-        "--suite",
-        s.to_str().unwrap(),
-        "--paths",
-        "1000",
-        "--steps",
-        "20",
-        "--seed",
-        "1",
-    ]);
+    let o = exact_suite("exact.toml", &[]);
     let out = stdout(&o);
     assert_eq!(o.status.code(), Some(0), "{out}{}", stderr(&o));
     for case in [
@@ -68,20 +57,7 @@ fn exact_suite_passes_at_ci_size() {
 /// Monte Carlo drift's `A` scaled by 1.5 exits 1 and names the failing cases.
 #[test]
 fn exact_suite_fails_on_a_wrong_model() {
-    let s = suite("exact.toml");
-    let o = cito(&[
-        "validate",
-        "--suite",
-        s.to_str().unwrap(),
-        "--paths",
-        "1000",
-        "--steps",
-        "20",
-        "--seed",
-        "1",
-        "--perturb",
-        "drift=1.5",
-    ]);
+    let o = exact_suite("exact.toml", &["--perturb", "drift=1.5"]);
     let out = stdout(&o);
     assert_eq!(o.status.code(), Some(1), "{out}{}", stderr(&o));
     assert!(out.contains("run: FAIL"), "{out}");
@@ -94,7 +70,7 @@ fn exact_suite_fails_on_a_wrong_model() {
 /// K = 20, seed 1, passes with exit 0, every case listed.
 #[test]
 fn exact_8d_suite_passes_at_ci_size() {
-    let o = exact_8d(&[]);
+    let o = exact_suite("exact-8d.toml", &[]);
     let out = stdout(&o);
     assert_eq!(o.status.code(), Some(0), "{out}{}", stderr(&o));
     for case in [
@@ -111,7 +87,7 @@ fn exact_8d_suite_passes_at_ci_size() {
 /// the Monte Carlo drift's `A` scaled by 1.5 exits 1, and every sampler's case fails.
 #[test]
 fn exact_8d_suite_fails_on_a_wrong_model() {
-    let o = exact_8d(&["--perturb", "drift=1.5"]);
+    let o = exact_suite("exact-8d.toml", &["--perturb", "drift=1.5"]);
     let out = stdout(&o);
     assert_eq!(o.status.code(), Some(1), "{out}{}", stderr(&o));
     assert!(out.contains("run: FAIL"), "{out}");
@@ -125,9 +101,10 @@ fn exact_8d_suite_fails_on_a_wrong_model() {
     }
 }
 
-/// `cito validate --suite exact-8d.toml --paths 1000 --steps 20 --seed 1 EXTRA…`.
-fn exact_8d(extra: &[&str]) -> std::process::Output {
-    let s = suite("exact-8d.toml");
+/// `cito validate --suite SUITE --paths 1000 --steps 20 --seed 1 EXTRA…`, the CI size
+/// of the exact suites.
+fn exact_suite(suite_file: &str, extra: &[&str]) -> std::process::Output {
+    let s = suite(suite_file);
     let mut a = vec![
         "validate",
         "--suite",

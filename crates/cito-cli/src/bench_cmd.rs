@@ -155,16 +155,10 @@ pub(crate) fn run(args: &BenchArgs) -> Result<ExitCode> {
         "cito bench",
     );
     let run_once = |case: &Case, threads: usize| -> Result<f64> {
-        let spec = &case.scenario.spec;
-        let mut cfg = RunConfig::new(case.sampler, args.paths, 1);
+        let mut cfg =
+            RunConfig::new(case.sampler, args.paths, 1).with_stats(args.stats, &case.scenario.spec);
         cfg.block = args.block;
         cfg.closed_loop_covariance = case.covariance;
-        cfg.stats = args
-            .stats
-            .unwrap_or_else(|| StatsLevel::default_for(spec.state_names.len()));
-        cfg.control_stats = args
-            .stats
-            .unwrap_or_else(|| StatsLevel::default_for(spec.control_names.len()));
         let start = Instant::now();
         crate::run_cmd::run_ensemble(&case.scenario, &cfg, Some(threads), &bar)?;
         Ok(start.elapsed().as_secs_f64())

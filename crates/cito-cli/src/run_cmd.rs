@@ -132,17 +132,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
         }
     }
     let scenario = crate::load_scenario(&args.scenario, args.engine.steps)?;
-    let (stats, control_stats) = match args.stats {
-        Some(level) => (level, level),
-        None => (
-            StatsLevel::default_for(scenario.spec.state_names.len()),
-            StatsLevel::default_for(scenario.spec.control_names.len()),
-        ),
-    };
     let cfg = RunConfig {
-        sampler: args.sampler,
-        paths: args.paths,
-        seed: args.seed,
         block: args.engine.block,
         resample_threshold: args.options.resample_threshold,
         resampler: args.options.resampler,
@@ -155,9 +145,9 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
             0
         },
         every: usize::try_from(args.paths_every).unwrap_or(usize::MAX),
-        stats,
-        control_stats,
-    };
+        ..RunConfig::new(args.sampler, args.paths, args.seed)
+    }
+    .with_stats(args.stats, &scenario.spec);
     let steps = scenario.spec.steps as u64;
     let bar = crate::progress::Bar::new(args.paths.saturating_mul(steps), "cito run");
     let start = Instant::now();

@@ -108,6 +108,16 @@ impl RunConfig {
         }
     }
 
+    /// Sets [`stats`](Self::stats) and [`control_stats`](Self::control_stats): both
+    /// to `level` when one is asked for, else each to [`StatsLevel::default_for`] its
+    /// dimension in `spec` (what `cito run` and `cito bench` do without `--stats`).
+    pub fn with_stats(mut self, level: Option<StatsLevel>, spec: &cito_model::ModelSpec) -> Self {
+        self.stats = level.unwrap_or_else(|| StatsLevel::default_for(spec.state_names.len()));
+        self.control_stats =
+            level.unwrap_or_else(|| StatsLevel::default_for(spec.control_names.len()));
+        self
+    }
+
     /// The arguments' ranges, checked before any work.
     fn check(&self) -> Result<(), EngineError> {
         if self.paths == 0 {

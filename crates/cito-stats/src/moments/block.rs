@@ -21,6 +21,11 @@ pub enum BlockWeights<'a> {
     Log(&'a [f64]),
 }
 
+/// The dimension from which a block's full covariance is gathered tile by tile
+/// ([`kern::cross_pairs`]): below it the block's columns stay in cache across the
+/// pairwise passes anyway.
+const TILED_FROM: usize = 8;
+
 impl WeightedMoments {
     /// Adds a structure-of-arrays block of `n` points: `coords[c * n + i]` is coordinate
     /// `c` of point `i` (`coords.len() == dim * n`). `weights == None` means all weights
@@ -203,6 +208,10 @@ impl WeightedMoments {
     }
 
     /// Unit-weight block of `n` points.
+    ///
+    /// From [`TILED_FROM`] coordinates on, the cross sums of the full covariance come
+    /// from [`kern::cross_pairs`] (the same bits, one pass over cached tiles instead
+    /// of one pass over the block per pair).
     fn block_unit<'a>(&mut self, col: &impl Fn(usize) -> &'a [f64], n: usize) {
         let (m, level) = (self.m, self.level);
         let nf = n as f64;
@@ -212,6 +221,20 @@ impl WeightedMoments {
                 mean[c] = kern::sum(col(c)) / nf;
             }
             match level {
+                StatsLevel::Full if m >= TILED_FROM => {
+                    let mut cross = vec![0.0; m * (m - 1) / 2];
+                    kern::cross_pairs::<bool>(col, mean, n, None, &mut cross);
+                    let mut pairs = cross.iter();
+                    let mut k = 0;
+                    for c in 0..m {
+                        (s[c], com[k]) = kern::dev(col(c), mean[c]);
+                        k += 1;
+                        for _ in c + 1..m {
+                            com[k] = *pairs.next().expect("one cross sum per pair");
+                            k += 1;
+                        }
+                    }
+                }
                 StatsLevel::Full => {
                     let mut k = 0;
                     for c in 0..m {
@@ -260,6 +283,20 @@ impl WeightedMoments {
                 mean[c] = kern::wsum(w, scale, col(c)) / sw;
             }
             match level {
+                StatsLevel::Full if m >= TILED_FROM => {
+                    let mut cross = vec![0.0; m * (m - 1) / 2];
+                    kern::cross_pairs(col, mean, w.len(), Some((w, scale)), &mut cross);
+                    let mut pairs = cross.iter();
+                    let mut k = 0;
+                    for c in 0..m {
+                        (s[c], com[k]) = kern::wdev(w, scale, col(c), mean[c]);
+                        k += 1;
+                        for _ in c + 1..m {
+                            com[k] = *pairs.next().expect("one cross sum per pair");
+                            k += 1;
+                        }
+                    }
+                }
                 StatsLevel::Full => {
                     let mut k = 0;
                     for c in 0..m {

@@ -243,3 +243,254 @@ pub(super) fn wcross<T: Wt>(w: &[T], scale: f64, x: &[f64], mx: f64, y: &[f64], 
     }
     s
 }
+
+/// Paths per tile of [`cross_pairs`] (a multiple of [`LANES`]): a tile's factors,
+/// `2 m × TILE` values, stay in the L2 cache up to m ≈ 100.
+const TILE: usize = 128;
+
+/// Every pair's cross sum of a block, `out[p]` for the pairs `c < e` row by row
+/// (`p = 0` is `(0, 1)`): the bits of [`cross`]`(x_c, μ_c, x_e, μ_e)` when `w` is
+/// `None` and of [`wcross`]`(w, scale, …)` when it is `Some((w, scale))` (then
+/// `n = w.len()`), pair by pair. The block is taken in tiles of [`TILE`] points:
+/// each tile's deviations `x − μ` (times the weight on the left) are formed once,
+/// not once per pair, and all pairs accumulate from the cached tile. A pair's
+/// lanes still add its chunks in order, and each factor is the value the
+/// pairwise kernel forms, so only the interleaving of the pairs changes.
+pub(super) fn cross_pairs<'a, T: Wt>(
+    col: &impl Fn(usize) -> &'a [f64],
+    mean: &[f64],
+    n: usize,
+    w: Option<(&[T], f64)>,
+    out: &mut [f64],
+) {
+    let m = mean.len();
+    let full = n - n % LANES;
+    let mut acc = vec![[0.0f64; LANES]; m * m.saturating_sub(1) / 2];
+    let mut left = vec![0.0; m * TILE];
+    let mut right = vec![0.0; if w.is_some() { m * TILE } else { 0 }];
+    let mut mask = vec![0u64; TILE];
+    for t0 in (0..full).step_by(TILE) {
+        let t = TILE.min(full - t0);
+        for c in 0..m {
+            let x = &col(c)[t0..t0 + t];
+            let lc = &mut left[c * t..(c + 1) * t];
+            match w {
+                None => {
+                    for (d, x) in lc.iter_mut().zip(x) {
+                        *d = x - mean[c];
+                    }
+                }
+                Some((w, scale)) => {
+                    let rc = &mut right[c * t..(c + 1) * t];
+                    for (((l, r), x), w) in lc.iter_mut().zip(rc).zip(x).zip(&w[t0..]) {
+                        let d = x - mean[c];
+                        *r = d;
+                        *l = w.value(scale) * d;
+                    }
+                }
+            }
+        }
+        let right = match w {
+            None => &left,
+            Some((w, _)) => {
+                for (k, w) in mask[..t].iter_mut().zip(&w[t0..]) {
+                    *k = 0u64.wrapping_sub(u64::from(w.live()));
+                }
+                &right
+            }
+        };
+        let mut p = 0;
+        for c in 0..m {
+            let lc = &left[c * t..(c + 1) * t];
+            // Two pairs at a time: eight independent sums, one load of the left factor.
+            let mut e = c + 1;
+            while e < m {
+                let r0 = &right[e * t..(e + 1) * t];
+                if e + 1 < m {
+                    let r1 = &right[(e + 1) * t..(e + 2) * t];
+                    let (a0, a1) = acc[p..p + 2].split_at_mut(1);
+                    let (a0, a1) = (&mut a0[0], &mut a1[0]);
+                    match w {
+                        None => add_products2(a0, a1, lc, r0, r1, None),
+                        Some(_) => add_products2(a0, a1, lc, r0, r1, Some(&mask[..t])),
+                    }
+                    (p, e) = (p + 2, e + 2);
+                } else {
+                    match w {
+                        None => add_products(&mut acc[p], lc, r0),
+                        Some(_) => add_masked_products(&mut acc[p], lc, r0, &mask[..t]),
+                    }
+                    (p, e) = (p + 1, e + 1);
+                }
+            }
+        }
+    }
+    let mut p = 0;
+    for c in 0..m {
+        let (xc, mc) = (col(c), mean[c]);
+        for e in c + 1..m {
+            let (xe, me) = (col(e), mean[e]);
+            let mut s = reduce(&acc[p]);
+            for i in full..n {
+                s += match w {
+                    None => (xc[i] - mc) * (xe[i] - me),
+                    Some((w, scale)) => keep(
+                        w[i].live(),
+                        (w[i].value(scale) * (xc[i] - mc)) * (xe[i] - me),
+                    ),
+                };
+            }
+            out[p] = s;
+            p += 1;
+        }
+    }
+}
+
+/// `acc[l] += a_i b_i` for the indices `i ≡ l mod LANES`, in order.
+#[inline(always)]
+fn add_products(acc: &mut [f64; LANES], a: &[f64], b: &[f64]) {
+    let mut s = *acc;
+    for (ca, cb) in a.chunks_exact(LANES).zip(b.chunks_exact(LANES)) {
+        for l in 0..LANES {
+            s[l] += ca[l] * cb[l];
+        }
+    }
+    *acc = s;
+}
+
+/// [`add_products`] (or [`add_masked_products`] with `mask`) for two right factors
+/// `b0`, `b1` at once.
+#[inline(always)]
+fn add_products2(
+    acc0: &mut [f64; LANES],
+    acc1: &mut [f64; LANES],
+    a: &[f64],
+    b0: &[f64],
+    b1: &[f64],
+    mask: Option<&[u64]>,
+) {
+    let (mut s0, mut s1) = (*acc0, *acc1);
+    let chunks = a.chunks_exact(LANES).zip(b0.chunks_exact(LANES));
+    for (k, ((ca, c0), c1)) in chunks.zip(b1.chunks_exact(LANES)).enumerate() {
+        match mask {
+            None => {
+                for l in 0..LANES {
+                    s0[l] += ca[l] * c0[l];
+                    s1[l] += ca[l] * c1[l];
+                }
+            }
+            Some(mask) => {
+                let ck = &mask[k * LANES..(k + 1) * LANES];
+                for l in 0..LANES {
+                    s0[l] += f64::from_bits((ca[l] * c0[l]).to_bits() & ck[l]);
+                    s1[l] += f64::from_bits((ca[l] * c1[l]).to_bits() & ck[l]);
+                }
+            }
+        }
+    }
+    (*acc0, *acc1) = (s0, s1);
+}
+
+/// [`add_products`] with each product masked by `mask` (all ones keeps it, zero
+/// turns it into `+0`, as [`keep`]).
+#[inline(always)]
+fn add_masked_products(acc: &mut [f64; LANES], a: &[f64], b: &[f64], mask: &[u64]) {
+    let mut s = *acc;
+    let chunks = a.chunks_exact(LANES).zip(b.chunks_exact(LANES));
+    for ((ca, cb), ck) in chunks.zip(mask.chunks_exact(LANES)) {
+        for l in 0..LANES {
+            s[l] += f64::from_bits((ca[l] * cb[l]).to_bits() & ck[l]);
+        }
+    }
+    *acc = s;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Points with a tail (`n mod LANES ≠ 0`), several tiles, dead points holding NaN.
+    fn block(m: usize, n: usize) -> (Vec<Vec<f64>>, Vec<f64>, Vec<bool>) {
+        let mut s = 0x853c_49e6_748f_ea9bu64;
+        let mut next = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let cols: Vec<Vec<f64>> = (0..m)
+            .map(|c| (0..n).map(|_| 3.0 * next() - 1.0 + c as f64).collect())
+            .collect();
+        let w: Vec<f64> = (0..n).map(|_| next()).collect();
+        let live: Vec<bool> = (0..n).map(|i| i % 7 != 3).collect();
+        (cols, w, live)
+    }
+
+    #[test]
+    fn cross_pairs_has_the_bits_of_the_pairwise_kernels() {
+        for (m, n) in [
+            (2, 5),
+            (3, 16),
+            (9, 1000 + 7),
+            (13, 3 * TILE + 2 * LANES + 5),
+        ] {
+            let (mut cols, w, live) = block(m, n);
+            let mean: Vec<f64> = (0..m)
+                .map(|c| cols[c].iter().sum::<f64>() / n as f64)
+                .collect();
+            let pairs = m * (m - 1) / 2;
+            let col = |c: usize| &cols[c][..];
+            let mut got = vec![0.0; pairs];
+            cross_pairs::<bool>(&col, &mean, n, None, &mut got);
+            let mut p = 0;
+            for c in 0..m {
+                for e in c + 1..m {
+                    let want = cross(&cols[c], mean[c], &cols[e], mean[e]);
+                    assert_eq!(
+                        got[p].to_bits(),
+                        want.to_bits(),
+                        "unit m = {m} n = {n} ({c}, {e})"
+                    );
+                    p += 1;
+                }
+            }
+            // Weighted, with dead points whose coordinates are NaN.
+            let wl: Vec<f64> = w
+                .iter()
+                .zip(&live)
+                .map(|(&w, &l)| if l { w } else { 0.0 })
+                .collect();
+            for (i, &l) in live.iter().enumerate() {
+                if !l {
+                    cols[i % m][i] = f64::NAN;
+                }
+            }
+            let col = |c: usize| &cols[c][..];
+            cross_pairs(&col, &mean, n, Some((&wl[..], 0.7)), &mut got);
+            let mut flags = vec![0.0; pairs];
+            cross_pairs(&col, &mean, n, Some((&live[..], 1.0)), &mut flags);
+            let mut p = 0;
+            for c in 0..m {
+                for e in c + 1..m {
+                    let want = wcross(&wl, 0.7, &cols[c], mean[c], &cols[e], mean[e]);
+                    assert_eq!(
+                        got[p].to_bits(),
+                        want.to_bits(),
+                        "weighted m = {m} ({c}, {e})"
+                    );
+                    assert!(
+                        got[p].is_finite(),
+                        "a dead point's NaN leaked into ({c}, {e})"
+                    );
+                    let want = wcross(&live, 1.0, &cols[c], mean[c], &cols[e], mean[e]);
+                    assert_eq!(
+                        flags[p].to_bits(),
+                        want.to_bits(),
+                        "live flags m = {m} ({c}, {e})"
+                    );
+                    p += 1;
+                }
+            }
+        }
+    }
+}
