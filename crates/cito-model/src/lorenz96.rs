@@ -190,42 +190,59 @@ impl Lorenz96 {
     /// `out = g(xs)` for `n` paths in structure-of-arrays layout, the path index
     /// innermost so the loop vectorises; the same operations as [`rhs`](Self::rhs).
     fn rhs_block(&self, xs: &[f64], n: usize, out: &mut [f64]) {
-        let m = self.m;
-        let f = self.forcing;
+        self.rhs_tile(xs, n, 0, n, out);
+    }
+
+    /// [`rhs_block`](Self::rhs_block) for the `c` paths from `first` of a block whose
+    /// rows have stride `stride`, into `out` with row stride `c`.
+    fn rhs_tile(&self, xs: &[f64], stride: usize, first: usize, c: usize, out: &mut [f64]) {
+        let (m, f) = (self.m, self.forcing);
+        let row = |j: usize| &xs[j * stride + first..j * stride + first + c];
         for i in 0..m {
             let (im2, im1, ip1) = neighbours(i, m);
-            let xp = &xs[ip1 * n..(ip1 + 1) * n];
-            let x2 = &xs[im2 * n..(im2 + 1) * n];
-            let x1 = &xs[im1 * n..(im1 + 1) * n];
-            let x0 = &xs[i * n..(i + 1) * n];
-            let o = &mut out[i * n..(i + 1) * n];
+            let (xp, x2, x1, x0) = (row(ip1), row(im2), row(im1), row(i));
+            let o = &mut out[i * c..(i + 1) * c];
             for ((((o, p), a), b), c) in o.iter_mut().zip(xp).zip(x2).zip(x1).zip(x0) {
                 *o = (p - a) * b - c + f;
             }
         }
     }
 
-    /// The RK4 drift of [`rk4_point`](Self::rk4_point) for `n` paths; `y` and `k` are
-    /// scratch of `m n` values each.
+    /// The RK4 drift of [`rk4_point`](Self::rk4_point) for `n` paths, [`RK4_TILE`]
+    /// paths at a time so that the stages stay in cache (each value's operations are
+    /// those of the whole-block form); `y` and `k` are scratch of `m · RK4_TILE`
+    /// values each.
     fn rk4_block(&self, xs: &[f64], n: usize, out: &mut [f64], y: &mut [f64], k: &mut [f64]) {
-        let len = self.m * n;
+        let m = self.m;
         let h = self.dt;
         let half = 0.5 * h;
-        let (xs, out) = (&xs[..len], &mut out[..len]);
-        let (y, k) = (&mut y[..len], &mut k[..len]);
-        self.rhs_block(xs, n, k);
-        out.copy_from_slice(k);
-        for (step, weight) in [(half, 2.0), (half, 2.0), (h, 1.0)] {
-            for ((y, x), k) in y.iter_mut().zip(xs).zip(k.iter()) {
-                *y = x + step * k;
+        for first in (0..n).step_by(RK4_TILE) {
+            let c = RK4_TILE.min(n - first);
+            let (y, k) = (&mut y[..m * c], &mut k[..m * c]);
+            self.rhs_tile(xs, n, first, c, k);
+            for i in 0..m {
+                out[i * n + first..i * n + first + c].copy_from_slice(&k[i * c..(i + 1) * c]);
             }
-            self.rhs_block(y, n, k);
-            for (o, k) in out.iter_mut().zip(k.iter()) {
-                *o += weight * k;
+            for (step, weight) in [(half, 2.0), (half, 2.0), (h, 1.0)] {
+                for i in 0..m {
+                    let x = &xs[i * n + first..i * n + first + c];
+                    for ((y, x), k) in y[i * c..(i + 1) * c].iter_mut().zip(x).zip(&k[i * c..]) {
+                        *y = x + step * k;
+                    }
+                }
+                self.rhs_tile(y, c, 0, c, k);
+                for i in 0..m {
+                    let o = &mut out[i * n + first..i * n + first + c];
+                    for (o, k) in o.iter_mut().zip(&k[i * c..(i + 1) * c]) {
+                        *o += weight * k;
+                    }
+                }
             }
-        }
-        for v in out.iter_mut() {
-            *v /= 6.0;
+            for i in 0..m {
+                for v in &mut out[i * n + first..i * n + first + c] {
+                    *v /= 6.0;
+                }
+            }
         }
     }
 
@@ -276,6 +293,10 @@ impl Lorenz96 {
 fn neighbours(i: usize, m: usize) -> (usize, usize, usize) {
     ((i + m - 2) % m, (i + m - 1) % m, (i + 1) % m)
 }
+
+/// Paths per tile of the RK4 block drift: the stages of a tile (`2 m · RK4_TILE`
+/// values) stay in the L1/L2 cache at m = 40.
+const RK4_TILE: usize = 64;
 
 thread_local! {
     /// Grown-only scratch of the RK4 stages, so that a call allocates only when the
@@ -332,7 +353,7 @@ impl Drift for Lorenz96 {
         match self.integrator {
             Integrator::Euler => self.rhs_block(xs, n, out),
             Integrator::Rk4 => {
-                let len = self.m * n;
+                let len = self.m * RK4_TILE;
                 with_scratch(2 * len, |s| {
                     let (y, k) = s.split_at_mut(len);
                     self.rk4_block(xs, n, out, y, k);

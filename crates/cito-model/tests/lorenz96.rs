@@ -258,8 +258,9 @@ fn block_methods_equal_the_per_path_ones_to_the_bit() {
     for m in DIMS {
         for integrator in INTEGRATORS {
             let d = drift(m, integrator, DT);
-            // Several block sizes, so the thread-local scratch grows and is reused.
-            for n in [7, 1, 33, 7] {
+            // Several block sizes, so the thread-local scratch grows and is reused, and
+            // blocks of several RK4 tiles (64 paths) with a tail.
+            for n in [7, 1, 33, 7, 64, 200] {
                 let what = format!("m = {m}, {integrator:?}, n = {n}");
                 let mut xs = vec![0.0; m * n];
                 for i in 0..n {
