@@ -370,6 +370,34 @@ pub trait Potential: Send + Sync {
     }
 }
 
+/// The point-by-point loop of the block defaults: point `i` of `xs` (`m`
+/// coordinates, structure of arrays over `n` points) gathered into `x`, its residual
+/// `l`, and `V` where `l` is finite (NaN elsewhere), handed to `each(i, x, l, V)`.
+fn each_point<P: Potential + ?Sized>(
+    p: &P,
+    at: At,
+    m: usize,
+    xs: &[f64],
+    n: usize,
+    mut each: impl FnMut(usize, &[f64], &[f64], f64),
+) {
+    let r = p.residual_dim();
+    with_scratch(m + r, |buf| {
+        let (x, lp) = buf.split_at_mut(m);
+        for i in 0..n {
+            for c in 0..m {
+                x[c] = xs[c * n + i];
+            }
+            p.residual(at, x, lp);
+            let mut vi = f64::NAN;
+            if lp.iter().all(|c| c.is_finite()) {
+                vi = p.value(at, lp);
+            }
+            each(i, x, lp, vi);
+        }
+    });
+}
+
 /// The default [`Potential::gradient_block`]: the scalar methods point by point.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn per_point_gradient_block<P: Potential + ?Sized>(
@@ -383,18 +411,8 @@ pub(crate) fn per_point_gradient_block<P: Potential + ?Sized>(
     g: &mut [f64],
 ) {
     let r = p.residual_dim();
-    with_scratch(m + 2 * r, |buf| {
-        let (x, rest) = buf.split_at_mut(m);
-        let (lp, gp) = rest.split_at_mut(r);
-        for i in 0..n {
-            for c in 0..m {
-                x[c] = xs[c * n + i];
-            }
-            p.residual(at, x, lp);
-            let mut vi = f64::NAN;
-            if lp.iter().all(|c| c.is_finite()) {
-                vi = p.value(at, lp);
-            }
+    with_scratch(r, |gp| {
+        each_point(p, at, m, xs, n, |i, _, lp, vi| {
             if vi.is_finite() {
                 p.gradient(at, lp, gp);
             } else {
@@ -405,7 +423,7 @@ pub(crate) fn per_point_gradient_block<P: Potential + ?Sized>(
                 l[j * n + i] = lp[j];
                 g[j * n + i] = gp[j];
             }
-        }
+        });
     });
 }
 
@@ -420,20 +438,10 @@ pub(crate) fn linearize_block_per_point<P: Potential + ?Sized>(
 ) {
     let r = p.residual_dim();
     let LinearizationMut { l, dl, v, g, w } = out;
-    with_scratch(m + 2 * r + r * m + r * r, |buf| {
-        let (x, rest) = buf.split_at_mut(m);
-        let (lp, rest) = rest.split_at_mut(r);
-        let (gp, rest) = rest.split_at_mut(r);
+    with_scratch(r + r * m + r * r, |buf| {
+        let (gp, rest) = buf.split_at_mut(r);
         let (dp, wp) = rest.split_at_mut(r * m);
-        for i in 0..n {
-            for c in 0..m {
-                x[c] = xs[c * n + i];
-            }
-            p.residual(at, x, lp);
-            let mut vi = f64::NAN;
-            if lp.iter().all(|c| c.is_finite()) {
-                vi = p.value(at, lp);
-            }
+        each_point(p, at, m, xs, n, |i, x, lp, vi| {
             if vi.is_finite() {
                 p.residual_jacobian(at, x, dp);
                 p.gradient(at, lp, gp);
@@ -454,7 +462,7 @@ pub(crate) fn linearize_block_per_point<P: Potential + ?Sized>(
             for k in 0..r * r {
                 w[k * n + i] = wp[k];
             }
-        }
+        });
     });
 }
 
