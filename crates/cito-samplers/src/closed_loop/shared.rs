@@ -43,8 +43,8 @@ pub(super) struct SharedGain {
     scratch: Scratch,
     /// `f` for the block.
     f: Vec<f64>,
-    /// One chunk of paths, structure of arrays (`[c * CHUNK + i]`): `x̂⁻` and then
-    /// the new state, `l`, `V`, `∇V`, `δ`, the normals and the controls.
+    /// One chunk of `c ≤ CHUNK` paths, structure of arrays (`[a * c + i]`): `x̂⁻`
+    /// and then the new state, `l`, `V`, `∇V`, `δ`, the normals and the controls.
     x: Vec<f64>,
     l: Vec<f64>,
     v: Vec<f64>,
