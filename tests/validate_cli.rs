@@ -23,8 +23,8 @@ fn meta<'a>(m: &'a [(String, String)], key: &str) -> &'a str {
         .unwrap_or_else(|| panic!("no metadata {key}"))
 }
 
-/// The exact suite at CI size (α = 0.01, N = 1000, weighted R = 20 × 1000, K = 20,
-/// seed 1) passes with exit 0, every case and statistic listed.
+/// The exact suite at CI size (α = 0.01, N = 1000, weighted R = 20 × 1000 with each
+/// proposal, K = 20, seed 1) passes with exit 0, every case and statistic listed.
 #[test]
 fn exact_suite_passes_at_ci_size() {
     let o = exact_suite("exact.toml", &[]);
@@ -33,9 +33,11 @@ fn exact_suite_passes_at_ci_size() {
     for case in [
         "linear-free/free",
         "linear-target/weighted",
+        "linear-target/weighted/guided",
         "linear-target/closed-loop",
         "linear-4d-target/free",
         "linear-4d-target/weighted",
+        "linear-4d-target/weighted/guided",
         "linear-4d-target/closed-loop",
     ] {
         assert!(out.contains(case), "{case} missing:\n{out}");
@@ -54,15 +56,21 @@ fn exact_suite_passes_at_ci_size() {
 }
 
 /// Twin of [`exact_suite_passes_at_ci_size`]: the same suite and sizes with the
-/// Monte Carlo drift's `A` scaled by 1.5 exits 1 and names the failing cases.
+/// Monte Carlo drift's `A` scaled by 1.5 exits 1, and both weighted cases of
+/// `linear-target` (bootstrap and guided) have a failing test.
 #[test]
 fn exact_suite_fails_on_a_wrong_model() {
     let o = exact_suite("exact.toml", &["--perturb", "drift=1.5"]);
     let out = stdout(&o);
     assert_eq!(o.status.code(), Some(1), "{out}{}", stderr(&o));
     assert!(out.contains("run: FAIL"), "{out}");
-    assert!(out.contains("FAIL"), "{out}");
-    assert!(out.contains("linear-target/weighted"), "{out}");
+    for case in ["linear-target/weighted ", "linear-target/weighted/guided "] {
+        assert!(
+            out.lines()
+                .any(|l| l.starts_with(case) && l.trim_end().ends_with("FAIL")),
+            "no failing test of {case}:\n{out}"
+        );
+    }
 }
 
 /// The m = 8 exact suite (`exact-8d.toml`: free, weighted, closed-loop on

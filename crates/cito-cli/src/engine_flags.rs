@@ -27,6 +27,11 @@ pub(crate) struct SamplerFlags {
     /// Weighted: systematic | stratified | multinomial | residual.
     #[arg(long, default_value = "systematic")]
     pub(crate) resampler: Resampler,
+    /// Weighted: bootstrap (propose from the free process) | guided (propose from the
+    /// update of the difference equations at each particle; the same target, exact
+    /// weights).
+    #[arg(long, default_value = "bootstrap")]
+    pub(crate) proposal: cito_engine::Proposal,
     /// Closed-loop: draw x₀ ~ N(x̂₀, P₀) instead of starting every path at x̂₀.
     #[arg(long)]
     pub(crate) closed_loop_drawn: bool,

@@ -136,6 +136,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
         block: args.engine.block,
         resample_threshold: args.options.resample_threshold,
         resampler: args.options.resampler,
+        proposal: args.options.proposal,
         strict: args.strict,
         closed_loop_drawn: args.options.closed_loop_drawn,
         closed_loop_covariance: args.options.covariance,
@@ -168,6 +169,13 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
         meta.push((
             cito_io::schema::meta::QUANTILE_BINS.into(),
             bins.to_string(),
+        ));
+    }
+    if cfg.sampler.interacting && cfg.proposal != cito_engine::Proposal::Bootstrap {
+        let fallbacks: u64 = out.steps.iter().map(|s| s.n_fallback).sum();
+        meta.push((
+            cito_io::schema::meta::PROPOSAL_FALLBACKS.into(),
+            fallbacks.to_string(),
         ));
     }
     let table = stats_table(&scenario, &cfg, &out.steps, quantiles.as_deref());

@@ -83,11 +83,25 @@ struct Plan {
     suite: Option<Suite>,
 }
 
+/// `<scenario>/<sampler>`, with `/guided` for a weighted case with that proposal.
+fn default_case_name(
+    scenario: &str,
+    sampler: &cito_engine::SamplerInfo,
+    proposal: cito_engine::Proposal,
+) -> String {
+    if sampler.interacting && proposal != cito_engine::Proposal::Bootstrap {
+        format!("{scenario}/{}/{}", sampler.name, proposal.name())
+    } else {
+        format!("{scenario}/{}", sampler.name)
+    }
+}
+
 fn prepare(args: &ValidateArgs) -> Result<Plan> {
     let engine_defaults = |spec: &mut CaseSpec| {
         spec.block = args.engine.block;
         spec.resample_threshold = args.options.resample_threshold;
         spec.resampler = args.options.resampler;
+        spec.proposal = args.options.proposal;
     };
     let mut alpha = args.alpha;
     let (cases, suite) = if let Some(path) = &args.suite {
@@ -100,10 +114,13 @@ fn prepare(args: &ValidateArgs) -> Result<Plan> {
         for (i, c) in suite.cases.iter().enumerate() {
             let scenario = crate::load_scenario(&c.scenario, args.engine.steps.or(c.steps))
                 .with_context(|| format!("{}: case[{i}]", path.display()))?;
-            let name = c
-                .name
-                .clone()
-                .unwrap_or_else(|| format!("{}/{}", scenario.name, c.sampler.name));
+            let name = c.name.clone().unwrap_or_else(|| {
+                default_case_name(
+                    &scenario.name,
+                    c.sampler,
+                    c.proposal.unwrap_or(args.options.proposal),
+                )
+            });
             let paths = args.paths.or(c.paths).with_context(|| {
                 format!(
                     "{}: case `{name}` has no paths: set `paths` in the suite or pass --paths",
@@ -125,6 +142,7 @@ fn prepare(args: &ValidateArgs) -> Result<Plan> {
             spec.closed_loop_drawn = args.options.closed_loop_drawn || c.closed_loop_drawn;
             spec.closed_loop_covariance = args.options.covariance;
             engine_defaults(&mut spec);
+            spec.proposal = c.proposal.unwrap_or(args.options.proposal);
             cases.push(Prepared { scenario, spec });
         }
         (cases, Some(suite))
@@ -140,7 +158,7 @@ fn prepare(args: &ValidateArgs) -> Result<Plan> {
         let seed = args.seed.context("--seed is required with a SCENARIO")?;
         let scenario = crate::load_scenario(path, args.engine.steps)?;
         let mut spec = CaseSpec::new(
-            format!("{}/{}", scenario.name, sampler.name),
+            default_case_name(&scenario.name, sampler, args.options.proposal),
             sampler,
             paths,
             seed,

@@ -38,6 +38,7 @@ mod summary;
 
 pub use cito_samplers::backward::Estimate;
 pub use cito_samplers::closed_loop::Covariance;
+pub use cito_samplers::weighted::Proposal;
 pub use cito_samplers::{BlockRange, BlockReport, Reference, Sampler, SamplerInfo};
 pub use collect::{Collector, Moments, QUANTILE_LEVELS, QuantileRanges, Quantiles, StepStats};
 pub use expect::{
@@ -68,6 +69,8 @@ pub struct RunConfig {
     pub resample_threshold: f64,
     /// Particle samplers: the resampling scheme.
     pub resampler: Resampler,
+    /// Particle samplers: the proposal (bootstrap or guided).
+    pub proposal: Proposal,
     /// Stop at the first failed path instead of counting and dropping it.
     pub strict: bool,
     /// Closed-loop: draw `x₀ ~ N(x̂₀, P₀)` instead of starting at `x̂₀`.
@@ -98,6 +101,7 @@ impl RunConfig {
             block: 4096,
             resample_threshold: 0.5,
             resampler: Resampler::Systematic,
+            proposal: Proposal::Bootstrap,
             strict: false,
             closed_loop_drawn: false,
             closed_loop_covariance: Covariance::PerPath,

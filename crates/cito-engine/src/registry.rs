@@ -6,7 +6,8 @@ use crate::{Collector, Covariance, EngineError, Progress, RunConfig, RunOutput, 
 use cito_model::Model;
 use cito_samplers::closed_loop::ClosedLoop;
 use cito_samplers::free::Free;
-use cito_samplers::weighted::Weighted;
+use cito_samplers::weighted::guided::Guided;
+use cito_samplers::weighted::{Proposal, Weighted};
 use cito_samplers::{SamplerInfo, closed_loop, free, weighted};
 
 /// Every registered sampler, in the order `--help` lists them.
@@ -45,7 +46,10 @@ pub(crate) fn run<M: Model, C: Collector>(
 ) -> Result<RunOutput<C::Acc>, EngineError> {
     match cfg.sampler.name {
         "free" => run_sampler(model, &Free, cfg, collector, progress),
-        "weighted" => run_sampler(model, &Weighted, cfg, collector, progress),
+        "weighted" => match cfg.proposal {
+            Proposal::Bootstrap => run_sampler(model, &Weighted, cfg, collector, progress),
+            Proposal::Guided => run_sampler(model, &Guided::new(model)?, cfg, collector, progress),
+        },
         "closed-loop" => {
             let s = ClosedLoop::with_covariance(
                 model,
@@ -64,13 +68,18 @@ pub(crate) fn run<M: Model, C: Collector>(
 pub fn options_metadata(cfg: &RunConfig) -> Vec<(String, String)> {
     let info = cfg.sampler;
     if info.interacting {
-        vec![
+        let mut meta = vec![
             ("cito.resampler".into(), cfg.resampler.to_string()),
             (
                 "cito.resample_threshold".into(),
                 cfg.resample_threshold.to_string(),
             ),
-        ]
+        ];
+        // Written only when not the default, so bootstrap files keep their bytes.
+        if cfg.proposal != Proposal::Bootstrap {
+            meta.push(("cito.proposal".into(), cfg.proposal.name().into()));
+        }
+        meta
     } else if info.name == closed_loop::INFO.name {
         let start = if cfg.closed_loop_drawn {
             "drawn"

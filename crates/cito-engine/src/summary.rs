@@ -24,6 +24,9 @@ pub struct StepSummary {
     pub n_paths: u64,
     /// Failed paths (see the samplers).
     pub n_failed: u64,
+    /// Weighted with the guided proposal: particles that took the bootstrap move at
+    /// this step (their update failed); 0 otherwise.
+    pub n_fallback: u64,
     /// Kish effective sample size.
     pub ess: f64,
     /// Weighted: whether the particles were resampled after this step's statistics.
@@ -85,6 +88,7 @@ impl StepSummary {
             var,
             n_paths,
             n_failed: s.n_failed,
+            n_fallback: s.n_fallback,
             ess: if n_paths > 0 { s.x.ess() } else { 0.0 },
             resampled,
             log_z_step: log_z_step.filter(|v| v.is_finite()),

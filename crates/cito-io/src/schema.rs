@@ -304,6 +304,16 @@ pub mod meta {
     pub const RESAMPLE_THRESHOLD: &str = "cito.resample_threshold";
     /// Closed-loop: `mean` (every path starts at x̂₀) or `drawn` (x₀ ~ N(x̂₀, P₀)).
     pub const CLOSED_LOOP_START: &str = "cito.closed_loop_start";
+    /// Closed-loop: `shared` when the paths used one shared covariance (`--covariance
+    /// shared`); absent for the default, a covariance per path.
+    pub const CLOSED_LOOP_COVARIANCE: &str = "cito.closed_loop_covariance";
+    /// Weighted: `guided` when the particles were proposed by the update of the
+    /// difference equations (`--proposal guided`); absent for the default, the
+    /// bootstrap proposal (the free process).
+    pub const PROPOSAL: &str = "cito.proposal";
+    /// Weighted, guided: how many particle moves of the whole run fell back to the
+    /// bootstrap proposal because their update failed.
+    pub const PROPOSAL_FALLBACKS: &str = "cito.proposal_fallbacks";
     /// `cito run --stats`: the second moments of the states the run kept, `full`
     /// (every `cov_<a>_<b>`), `diag` (only `cov_<a>_<a>`) or `mean` (no `cov_`
     /// column); see [`super::ensemble::Stats`]. Written only when it is not `full`
@@ -592,8 +602,10 @@ pub mod ensemble {
     pub const QUANTILE_LEVELS: [u32; 5] = [5, 25, 50, 75, 95];
 
     /// The metadata keys, in order (`resampler` and `resample_threshold` for a
-    /// weighted run, `closed_loop_start` for a closed-loop one, `control_stats` when
-    /// it differs from `stats`, `quantile_bins` with quantiles).
+    /// weighted run, `proposal` and `proposal_fallbacks` for a guided one,
+    /// `closed_loop_start` for a closed-loop one, `closed_loop_covariance` for a
+    /// shared one, `control_stats` when it differs from `stats`, `quantile_bins` with
+    /// quantiles).
     pub const METADATA: &[&str] = &[
         super::meta::VERSION,
         super::meta::KIND,
@@ -612,10 +624,13 @@ pub mod ensemble {
         super::meta::STRICT,
         super::meta::RESAMPLER,
         super::meta::RESAMPLE_THRESHOLD,
+        super::meta::PROPOSAL,
         super::meta::CLOSED_LOOP_START,
+        super::meta::CLOSED_LOOP_COVARIANCE,
         super::meta::STATS,
         super::meta::CONTROL_STATS,
         super::meta::QUANTILE_BINS,
+        super::meta::PROPOSAL_FALLBACKS,
     ];
 
     /// `mean_<a>`.
@@ -787,10 +802,13 @@ pub mod paths {
         super::meta::STRICT,
         super::meta::RESAMPLER,
         super::meta::RESAMPLE_THRESHOLD,
+        super::meta::PROPOSAL,
         super::meta::CLOSED_LOOP_START,
+        super::meta::CLOSED_LOOP_COVARIANCE,
         super::meta::STATS,
         super::meta::CONTROL_STATS,
         super::meta::QUANTILE_BINS,
+        super::meta::PROPOSAL_FALLBACKS,
         KEEP,
         EVERY,
     ];

@@ -90,6 +90,11 @@ pub enum SampleError {
         "the closed-loop sampler needs a potential: without one each path's covariance only grows and the paths blow up"
     )]
     NoPotential,
+    /// The guided weighted proposal was given a model without a potential.
+    #[error(
+        "the guided proposal needs a potential to guide by: without one the weighted distribution is the free process (use --proposal bootstrap)"
+    )]
+    NothingToGuide,
 }
 
 /// `ln(eᵃ + eᵇ)`, exact for `−∞` arguments.

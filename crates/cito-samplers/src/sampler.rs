@@ -113,6 +113,9 @@ pub struct BlockReport<'a> {
     /// Failed paths: free and closed-loop count them since the start, the weighted
     /// sampler the particles of weight zero at this step.
     pub n_failed: u64,
+    /// Particles of this step whose proposal fell back to the bootstrap one (the
+    /// guided weighted proposal, where its update fails); 0 for every other sampler.
+    pub n_fallback: u64,
 }
 
 impl<'a> BlockReport<'a> {
@@ -126,6 +129,7 @@ impl<'a> BlockReport<'a> {
             weights: None,
             control: None,
             n_failed: 0,
+            n_fallback: 0,
         }
     }
 

@@ -20,6 +20,8 @@
 //! the prefix sums, and `ln Σ w` of the next step's incoming weights is carried along
 //! rather than recomputed.
 
+pub mod guided;
+
 use crate::em::{euler_maruyama, initial_block, noise_factor, refresh_noise_factor};
 use crate::kernels::{exp_nonpos, inclusive_prefix, max_and_dead, reweight_max};
 use crate::{
@@ -31,6 +33,45 @@ use cito_paths::BlockNormals;
 /// The weighted sampler (bootstrap proposal: the free process).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Weighted;
+
+/// How the weighted sampler proposes each particle's next state (`cito run
+/// --proposal`): both sample the same weighted distribution.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Proposal {
+    /// The free process, weighted by `exp(−V Δt)` ([`Weighted`]).
+    #[default]
+    Bootstrap,
+    /// The update of the difference equations from each particle's prediction,
+    /// weighted by `p/q · exp(−V Δt)` ([`guided::Guided`]).
+    Guided,
+}
+
+impl Proposal {
+    /// The names on the command line, in this order.
+    pub const NAMES: [&'static str; 2] = ["bootstrap", "guided"];
+
+    /// The name on the command line and in the metadata.
+    pub fn name(self) -> &'static str {
+        match self {
+            Proposal::Bootstrap => Self::NAMES[0],
+            Proposal::Guided => Self::NAMES[1],
+        }
+    }
+}
+
+impl std::str::FromStr for Proposal {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "bootstrap" => Ok(Proposal::Bootstrap),
+            "guided" => Ok(Proposal::Guided),
+            other => Err(format!(
+                "unknown proposal `{other}`; valid values are {}",
+                Self::NAMES.join(", ")
+            )),
+        }
+    }
+}
 
 /// Its registration.
 pub static INFO: SamplerInfo = SamplerInfo {
@@ -58,18 +99,7 @@ impl<M: Model> Sampler<M> for Weighted {
     }
 
     fn report<'a>(&self, b: &'a WeightedBlock, _k: usize) -> BlockReport<'a> {
-        let (linear, cumulative, log_max) = b.linear_weights();
-        BlockReport {
-            weights: Some(Weights {
-                linear,
-                cumulative,
-                log_max,
-                log: &b.log_w,
-                log_sum_in: b.log_w_in,
-            }),
-            n_failed: b.killed,
-            ..BlockReport::states(b.range, b.m, &b.x)
-        }
+        b.report()
     }
 
     fn particles_mut<'a>(&self, b: &'a mut WeightedBlock) -> Option<&'a mut dyn Particles> {
@@ -119,6 +149,8 @@ pub struct WeightedBlock {
     killed: u64,
     log_w_in: f64,
     normals: BlockNormals,
+    /// The guided proposal's scratch (`None` for the bootstrap proposal).
+    guided: Option<Box<guided::GuidedScratch>>,
 }
 
 impl WeightedBlock {
@@ -146,6 +178,7 @@ impl WeightedBlock {
             killed: 0,
             log_w_in: f64::NEG_INFINITY,
             normals,
+            guided: None,
         }
     }
 
@@ -187,6 +220,13 @@ impl WeightedBlock {
                 max_and_dead(&self.log_w)
             }
         };
+        self.finish_weights(lmax, killed);
+        Ok(())
+    }
+
+    /// After the reweighting: records the largest log-weight `lmax` and the killed
+    /// count, and computes the linear weights, their prefix sums and `ln Σ w`.
+    fn finish_weights(&mut self, lmax: f64, killed: u64) {
         self.killed = killed;
         self.log_w_max = lmax;
         self.weights_current = true;
@@ -194,7 +234,7 @@ impl WeightedBlock {
             self.w.fill(0.0);
             self.cum.fill(0.0);
             self.log_sum = f64::NEG_INFINITY;
-            return Ok(());
+            return;
         }
         // A plain map (the loop vectoriser handles the exp), then the prefix sums that
         // resampling uses, whose last entry is the block's total.
@@ -203,7 +243,23 @@ impl WeightedBlock {
         }
         let sum = inclusive_prefix(&self.w, &mut self.cum);
         self.log_sum = lmax + sum.ln();
-        Ok(())
+    }
+
+    /// What the block shows the statistics after a step.
+    fn report(&self) -> BlockReport<'_> {
+        let (linear, cumulative, log_max) = self.linear_weights();
+        BlockReport {
+            weights: Some(Weights {
+                linear,
+                cumulative,
+                log_max,
+                log: &self.log_w,
+                log_sum_in: self.log_w_in,
+            }),
+            n_failed: self.killed,
+            n_fallback: self.guided.as_ref().map_or(0, |g| g.fallbacks),
+            ..BlockReport::states(self.range, self.m, &self.x)
+        }
     }
 
     /// Non-finite states are killed whatever the potential said.

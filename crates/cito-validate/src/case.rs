@@ -53,6 +53,8 @@ pub struct CaseSpec {
     pub resample_threshold: f64,
     /// Weighted: resampling scheme.
     pub resampler: Resampler,
+    /// Weighted: the proposal (the target and so the reference are the same).
+    pub proposal: cito_engine::Proposal,
 }
 
 impl CaseSpec {
@@ -79,6 +81,7 @@ impl CaseSpec {
             block: d.block,
             resample_threshold: d.resample_threshold,
             resampler: d.resampler,
+            proposal: d.proposal,
         }
     }
 
@@ -102,6 +105,7 @@ impl CaseSpec {
             block: self.block,
             resample_threshold: self.resample_threshold,
             resampler: self.resampler,
+            proposal: self.proposal,
             closed_loop_drawn: self.closed_loop_drawn,
             closed_loop_covariance: self.closed_loop_covariance,
             ..RunConfig::new(self.sampler, self.paths, seed)

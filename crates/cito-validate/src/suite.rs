@@ -20,6 +20,7 @@
 //! # perturb = "q=1.05"                   # run a scaled model against this reference
 //! # expect_exact = true                  # test even where the reference is approximate
 //! # closed_loop_drawn = true             # closed-loop paths drawn from N(x̂₀, P₀)
+//! # proposal = "guided"                  # weighted: bootstrap (default) | guided
 //! ```
 //!
 //! Unknown keys are an error. Flags on the command line override the file.
@@ -66,6 +67,7 @@ struct RawCase {
     perturb: Option<String>,
     expect_exact: Option<bool>,
     closed_loop_drawn: Option<bool>,
+    proposal: Option<String>,
 }
 
 /// One case of a suite, before its scenario is loaded.
@@ -93,6 +95,8 @@ pub struct SuiteCase {
     pub expect_exact: bool,
     /// Closed-loop paths drawn from `N(x̂₀, P₀)`.
     pub closed_loop_drawn: bool,
+    /// Weighted: the proposal (`None`: the command line's, by default bootstrap).
+    pub proposal: Option<cito_engine::Proposal>,
 }
 
 /// A parsed suite.
@@ -151,6 +155,13 @@ impl Suite {
                         .map_err(|e| err(format!("field `{}`: {e}", field("perturb"))))?,
                 ),
             };
+            let proposal = match &c.proposal {
+                None => None,
+                Some(p) => Some(
+                    p.parse::<cito_engine::Proposal>()
+                        .map_err(|e| err(format!("field `{}`: {e}", field("proposal"))))?,
+                ),
+            };
             cases.push(SuiteCase {
                 name: c.name,
                 scenario: dir.join(&c.scenario),
@@ -163,6 +174,7 @@ impl Suite {
                 perturb,
                 expect_exact: c.expect_exact.unwrap_or(false),
                 closed_loop_drawn: c.closed_loop_drawn.unwrap_or(false),
+                proposal,
             });
         }
         let name = raw.name.unwrap_or_else(|| {

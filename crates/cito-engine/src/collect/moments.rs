@@ -18,6 +18,9 @@ pub struct StepStats {
     pub u: Option<WeightedMoments>,
     /// Paths failed (free, closed-loop: so far; weighted: of weight zero at this step).
     pub n_failed: u64,
+    /// Particles whose proposal fell back to the bootstrap one at this step (the
+    /// guided weighted proposal; 0 otherwise).
+    pub n_fallback: u64,
     /// `ln Σ wᵢ` of the incoming weights (weighted only; `−∞` otherwise).
     pub log_w_in: f64,
 }
@@ -41,6 +44,7 @@ impl StepStats {
             x: WeightedMoments::with_level(m, stats),
             u: p.map(|p| WeightedMoments::with_level(p, control_stats)),
             n_failed: 0,
+            n_fallback: 0,
             log_w_in: f64::NEG_INFINITY,
         }
     }
@@ -52,6 +56,7 @@ impl StepStats {
             a.merge(b);
         }
         self.n_failed += other.n_failed;
+        self.n_fallback += other.n_fallback;
         self.log_w_in = log_add_exp(self.log_w_in, other.log_w_in);
     }
 
@@ -73,6 +78,7 @@ impl StepStats {
             }
         }
         self.n_failed += r.n_failed;
+        self.n_fallback += r.n_fallback;
     }
 }
 

@@ -11,29 +11,29 @@ use cito_model::{Drift, Model, Potential};
 
 /// Scratch of one path update, sized once per block.
 #[derive(Debug, Clone)]
-pub(super) struct Scratch {
-    pub(super) x: Vec<f64>,
-    pub(super) f: Vec<f64>,
-    pub(super) jf: Vec<f64>,
-    pub(super) tmp: Vec<f64>,
-    pub(super) pp: Vec<f64>,
-    pub(super) l: Vec<f64>,
-    pub(super) h: Vec<f64>,
-    pub(super) g: Vec<f64>,
-    pub(super) w: Vec<f64>,
-    pub(super) sig: Vec<f64>,
-    pub(super) s: Vec<f64>,
-    pub(super) kt: Vec<f64>,
-    pub(super) nu: Vec<f64>,
-    pub(super) xu: Vec<f64>,
-    pub(super) a: Vec<f64>,
-    pub(super) p: Vec<f64>,
-    pub(super) u: Vec<f64>,
-    pub(super) eps: Vec<f64>,
+pub(crate) struct Scratch {
+    pub(crate) x: Vec<f64>,
+    pub(crate) f: Vec<f64>,
+    pub(crate) jf: Vec<f64>,
+    pub(crate) tmp: Vec<f64>,
+    pub(crate) pp: Vec<f64>,
+    pub(crate) l: Vec<f64>,
+    pub(crate) h: Vec<f64>,
+    pub(crate) g: Vec<f64>,
+    pub(crate) w: Vec<f64>,
+    pub(crate) sig: Vec<f64>,
+    pub(crate) s: Vec<f64>,
+    pub(crate) kt: Vec<f64>,
+    pub(crate) nu: Vec<f64>,
+    pub(crate) xu: Vec<f64>,
+    pub(crate) a: Vec<f64>,
+    pub(crate) p: Vec<f64>,
+    pub(crate) u: Vec<f64>,
+    pub(crate) eps: Vec<f64>,
 }
 
 impl Scratch {
-    pub(super) fn new(m: usize, n: usize, p: usize) -> Self {
+    pub(crate) fn new(m: usize, n: usize, p: usize) -> Self {
         let v = |k| vec![0.0; k];
         Scratch {
             x: v(m),
@@ -71,7 +71,7 @@ pub(super) fn update_path<D: Dims, M: Model>(
     k: usize,
     s: &mut Scratch,
 ) -> Result<(), FailureKind> {
-    let (m, n, p) = (d.m(), d.n(), d.p());
+    let m = d.m();
     let spec = model.spec();
     let dt = spec.dt;
     let t = spec.time(k);
@@ -89,8 +89,25 @@ pub(super) fn update_path<D: Dims, M: Model>(
     for i in 0..m * m {
         s.pp[i] += q[i] * dt;
     }
+    update_at_prediction(d, pot, g_ctrl, spec.at(k + 1), dt, s)
+}
+
+/// The update of MODEL.md §3 from a given prediction: from `x̂⁻` in `s.xu` and `P⁻`
+/// in `s.pp` (read only), with the potential linearised at `x̂⁻` and evaluated at
+/// `at` (step `k + 1`), leaves `x̂⁺` in `s.xu`, `P⁺` in `s.p` and `u = G (x̂⁺ − x̂⁻)`
+/// in `s.u`. [`update_path`] runs it after its own prediction; the guided weighted
+/// proposal runs it from each particle's prediction with `P⁻ = Q Δt`.
+#[inline(always)]
+pub(crate) fn update_at_prediction<D: Dims, P: Potential>(
+    d: D,
+    pot: &P,
+    g_ctrl: &[f64],
+    at: cito_model::At,
+    dt: f64,
+    s: &mut Scratch,
+) -> Result<(), FailureKind> {
+    let (m, n, p) = (d.m(), d.n(), d.p());
     // Linearisation of the potential at x̂⁻.
-    let at = spec.at(k + 1);
     pot.residual(at, &s.xu[..m], &mut s.l[..n]);
     if !s.l[..n].iter().all(|v| v.is_finite()) {
         return Err(FailureKind::NonFinite);

@@ -39,7 +39,7 @@
 
 mod faer_path;
 mod failure;
-mod general;
+pub(crate) mod general;
 mod lanes;
 mod riccati2;
 mod shared;
