@@ -753,6 +753,7 @@ fn suite_cases(
                 Some(p) => p.parse::<Perturbation>().unwrap(),
                 None => c.perturb.clone().unwrap_or_default(),
             };
+            spec.proposal = c.proposal.unwrap_or_default();
             (scenario, spec)
         })
         .collect()
@@ -779,7 +780,7 @@ fn raw_p_at(run: &ValidationRun, case: usize, stat: Statistic, step: usize) -> O
         .and_then(|r| r.p_raw)
 }
 
-/// Size at CI size: the exact suite (six cases, 486 tests per run) at N = 1000 (the
+/// Size at CI size: the exact suite (eight cases with the two guided ones, 670 tests per run) at N = 1000 (the
 /// weighted sampler R = 20 × 1000), K = 30, α = 0.01, seeds 1..=100 — the README's
 /// "CI-size suite (`--paths 1000 --steps 30`, 100 seeds)".
 ///
@@ -813,9 +814,12 @@ fn ci_size_of_the_exact_suite() {
     );
     assert_eq!(size_r_max(100, ALPHA, EPS), 6);
     check_size(r, 100, ALPHA, EPS).unwrap();
-    assert_eq!(runs[0].n_tests, 486);
-    assert_eq!(r, 1, "README: the CI-size suite rejected 1 of 100");
-    assert!(readme().contains("100 seeds) rejected 1 of 100"));
+    assert_eq!(runs[0].n_tests, 670);
+    assert_eq!(
+        r, 0,
+        "README: the CI-size suite with the guided cases rejects 0 of 100"
+    );
+    assert!(readme().contains("670 tests per run and rejects 0 of 100"));
 
     let mut pairs = 0;
     for (i, (_, c)) in cases.iter().enumerate() {
