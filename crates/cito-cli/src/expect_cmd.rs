@@ -5,7 +5,7 @@
 
 use anyhow::{Context, Result, bail};
 use cito_engine::registry::WEIGHTED;
-use cito_engine::{ExpectConfig, RunConfig};
+use cito_engine::{ExpectConfig, ExpectPartial, RunConfig, Shard};
 use cito_io::ColumnData as D;
 use cito_io::ReadTable;
 use cito_io::schema::{self, TableKind, expectation, expectation::Col};
@@ -53,7 +53,12 @@ pub(crate) struct ExpectArgs {
     particles: Option<u64>,
     #[command(flatten)]
     engine: crate::engine_flags::EngineFlags,
-    /// Output Parquet file (written atomically).
+    /// Run only shard I of N of the (start point × block) pairs (`auto/N`: I from
+    /// SLURM_ARRAY_TASK_ID, JOB_COMPLETION_INDEX or CITO_SHARD_INDEX) and write its
+    /// partial file to --out; `cito merge` makes the expectation file from all N.
+    #[arg(long, value_name = "I/N|auto/N", value_parser = crate::partial::parse_shard, requires = "out", conflicts_with = "identity")]
+    shard: Option<crate::partial::ShardArg>,
+    /// Output Parquet file (written atomically); with --shard, the partial file.
     #[arg(long)]
     out: Option<PathBuf>,
 }
@@ -83,12 +88,16 @@ struct Point<'a> {
     starts: &'a [Option<Vec<f64>>],
     cfg: ExpectConfig,
     exact: bool,
+    /// Only this shard's pieces (`--shard`), no estimates.
+    shard: Option<Shard>,
     progress: &'a Bar,
 }
 
 struct PointOutput {
     estimates: Vec<cito_engine::Estimate>,
     closed_form: Vec<Option<f64>>,
+    /// `--shard`: the shard's pieces and `log Π N_k`.
+    partial: Option<(ExpectPartial, f64)>,
 }
 
 fn forward<M: Model>(model: &M) -> Result<Vec<StepMoments>> {
@@ -104,14 +113,30 @@ impl ModelVisitor for Point<'_> {
     type Output = Result<PointOutput>;
     fn visit<M: Model>(self, model: &M) -> Self::Output {
         let rows = forward(model)?;
-        let estimates = cito_engine::expect_with(
-            model,
-            self.terminal,
-            self.starts,
-            log_normaliser(&rows),
-            &self.cfg,
-            self.progress,
-        )?;
+        let (estimates, partial) = match self.shard {
+            None => (
+                cito_engine::expect_with(
+                    model,
+                    self.terminal,
+                    self.starts,
+                    log_normaliser(&rows),
+                    &self.cfg,
+                    self.progress,
+                )?,
+                None,
+            ),
+            Some(shard) => {
+                let p = cito_engine::expect_shard(
+                    model,
+                    self.terminal,
+                    self.starts,
+                    &self.cfg,
+                    shard,
+                    self.progress,
+                )?;
+                (Vec::new(), Some((p, log_normaliser(&rows))))
+            }
+        };
         let m = model.spec().dim();
         let closed = match (self.exact, self.terminal.gaussian_form(m)) {
             (true, Some(form)) => Some(
@@ -131,6 +156,7 @@ impl ModelVisitor for Point<'_> {
         Ok(PointOutput {
             estimates,
             closed_form,
+            partial,
         })
     }
 }
@@ -256,9 +282,22 @@ pub(crate) fn run(args: &ExpectArgs) -> Result<ExitCode> {
         }
     }
     let exact = scenario.is_linear_gaussian();
-    let total = (starts.len() as u64)
-        .saturating_mul(args.paths)
-        .saturating_mul(scenario.spec.steps as u64);
+    let shard = match args.shard {
+        Some(a) => Some(a.resolve(|v| std::env::var(v).ok())?),
+        None => None,
+    };
+    let n_tasks = starts.len() as u64 * args.paths.div_ceil(args.engine.block.max(1) as u64);
+    let shard_paths = match shard {
+        None => starts.len() as u64 * args.paths,
+        Some(s) => {
+            let b = args.engine.block.max(1) as u64;
+            let nb = args.paths.div_ceil(b);
+            s.blocks(n_tasks)
+                .map(|t| (args.paths - (t % nb) * b).min(b))
+                .sum()
+        }
+    };
+    let total = shard_paths.saturating_mul(scenario.spec.steps as u64);
     let bar = Bar::new(total, "cito expect");
     let out = cito_engine::with_threads(args.engine.threads, || {
         scenario.visit(Point {
@@ -266,29 +305,105 @@ pub(crate) fn run(args: &ExpectArgs) -> Result<ExitCode> {
             starts: &starts,
             cfg,
             exact,
+            shard,
             progress: &bar,
         })
     })?
     .with_context(|| format!("{}", args.scenario.display()))?;
     bar.finish();
-
-    println!(
+    let mut meta = expectation_metadata(args, &scenario, exact);
+    if let (Some((partial, log_n)), Some(path)) = (&out.partial, &args.out) {
+        meta = crate::with_kind(meta, TableKind::Partial);
+        let table = partial_table(partial, &starts, &out.closed_form, names.len());
+        meta.extend([
+            (
+                schema::partial::MERGES_TO.into(),
+                TableKind::Expectation.name().into(),
+            ),
+            (schema::partial::SHARD.into(), partial.shard.to_string()),
+            (
+                schema::partial::SHARD_BLOCKS.into(),
+                format!("{}..{}", partial.tasks.start, partial.tasks.end),
+            ),
+            (schema::partial::BLOCKS.into(), partial.n_blocks.to_string()),
+            (schema::partial::STARTS.into(), starts.len().to_string()),
+            (
+                schema::partial::LOG_NORMALISER.into(),
+                schema::meta::number(*log_n),
+            ),
+            (schema::partial::STATE_NAMES.into(), names.join(",")),
+        ]);
+        crate::write_table(path, &table, &meta)?;
+        if !crate::progress::quiet() {
+            eprintln!(
+                "cito expect: shard {}: (start, block) pairs {}..{} of {n_tasks}",
+                partial.shard, partial.tasks.start, partial.tasks.end
+            );
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
+    let header = format!(
         "C_0(x) = E_x[C_N(x_N) Π exp(−VΔt)] · Π N_k  ({}, N = {} steps, terminal {}, {} paths per point, seed {})",
         scenario.name, scenario.spec.steps, args.terminal, args.paths, args.seed
     );
+    let points: Vec<&[f64]> = starts
+        .iter()
+        .map(|s| s.as_deref().expect("explicit start points"))
+        .collect();
+    print_estimates(
+        &header,
+        &points,
+        &out.estimates,
+        &out.closed_form,
+        args.paths,
+    );
+    if let Some(path) = &args.out {
+        let t = expectation_table(names, &points, &out.estimates, &out.closed_form);
+        crate::write_table(path, &t, &meta)?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The metadata of an expectation file (also of its shards' partial files, which add
+/// their keys).
+fn expectation_metadata(
+    args: &ExpectArgs,
+    scenario: &Scenario,
+    exact: bool,
+) -> Vec<(String, String)> {
+    let mut meta = crate::base_metadata(TableKind::Expectation.name(), scenario);
+    meta.extend([
+        (expectation::TERMINAL.to_string(), args.terminal.clone()),
+        (schema::meta::SEED.to_string(), args.seed.to_string()),
+        (schema::meta::PATHS.to_string(), args.paths.to_string()),
+        (
+            schema::meta::BLOCK.to_string(),
+            args.engine.block.to_string(),
+        ),
+        (expectation::EXACT.to_string(), exact.to_string()),
+        (
+            expectation::ESS_WARNING.to_string(),
+            schema::meta::number(ESS_WARNING),
+        ),
+    ]);
+    meta
+}
+
+/// The estimates on stdout, under `header`, and a warning for each degenerate one.
+pub(crate) fn print_estimates(
+    header: &str,
+    starts: &[&[f64]],
+    estimates: &[cito_engine::Estimate],
+    closed_form: &[Option<f64>],
+    paths: u64,
+) {
+    println!("{header}");
     println!(
         "{:>5}  {:<24} {:>14} {:>12} {:>14} {:>9}",
         "point", "x", "estimate", "std error", "closed form", "ESS"
     );
-    for (j, ((s, e), c)) in starts
-        .iter()
-        .zip(&out.estimates)
-        .zip(&out.closed_form)
-        .enumerate()
-    {
+    for (j, ((s, e), c)) in starts.iter().zip(estimates).zip(closed_form).enumerate() {
         let x = s
-            .as_ref()
-            .expect("explicit start points")
             .iter()
             .map(|v| format!("{v}"))
             .collect::<Vec<_>>()
@@ -301,49 +416,82 @@ pub(crate) fn run(args: &ExpectArgs) -> Result<ExitCode> {
             e.ess
         );
     }
-    for (j, e) in out.estimates.iter().enumerate() {
+    for (j, e) in estimates.iter().enumerate() {
         if e.ess < ESS_WARNING {
             eprintln!(
                 "{}",
-                degenerate_warning(&format!("point {j}"), e.ess, args.paths)
+                degenerate_warning(&format!("point {j}"), e.ess, paths)
             );
         }
     }
-    if let Some(path) = &args.out {
-        let e = &out.estimates;
-        let opt = |f: &dyn Fn(&cito_engine::Estimate) -> Option<f64>| D::opt_f64s(e.iter().map(f));
-        let columns = expectation::columns(names);
-        let t = schema::build(&columns, |col| match *col {
-            Col::Point => D::u64s(0..starts.len() as u64),
-            Col::State(c) => D::f64s(starts.iter().map(|s| s.as_ref().expect("explicit")[c])),
-            Col::Estimate => opt(&|e| e.value),
-            Col::StdError => opt(&|e| e.std_error),
-            Col::LogEstimate => opt(&|e| e.log_value),
-            Col::ClosedForm => D::opt_f64s(out.closed_form.iter().copied()),
-            Col::Ess => D::f64s(e.iter().map(|e| e.ess)),
-            Col::NKilled => D::u64s(e.iter().map(|e| e.n_killed)),
-            Col::NFailed => D::u64s(e.iter().map(|e| e.n_failed)),
-            Col::Degenerate => D::bools(e.iter().map(|e| e.ess < ESS_WARNING)),
-        })
-        .expect("the expectation table follows its schema");
-        let mut meta = crate::base_metadata(TableKind::Expectation.name(), &scenario);
-        meta.extend([
-            (expectation::TERMINAL.to_string(), args.terminal.clone()),
-            (schema::meta::SEED.to_string(), args.seed.to_string()),
-            (schema::meta::PATHS.to_string(), args.paths.to_string()),
-            (
-                schema::meta::BLOCK.to_string(),
-                args.engine.block.to_string(),
-            ),
-            (expectation::EXACT.to_string(), exact.to_string()),
-            (
-                expectation::ESS_WARNING.to_string(),
-                schema::meta::number(ESS_WARNING),
-            ),
-        ]);
-        crate::write_table(path, &t, &meta)?;
-    }
-    Ok(ExitCode::SUCCESS)
+}
+
+/// The expectation table (`cito.kind = expectation`).
+pub(crate) fn expectation_table(
+    names: &[String],
+    starts: &[&[f64]],
+    e: &[cito_engine::Estimate],
+    closed_form: &[Option<f64>],
+) -> cito_io::Table {
+    let opt = |f: &dyn Fn(&cito_engine::Estimate) -> Option<f64>| D::opt_f64s(e.iter().map(f));
+    let columns = expectation::columns(names);
+    schema::build(&columns, |col| match *col {
+        Col::Point => D::u64s(0..starts.len() as u64),
+        Col::State(c) => D::f64s(starts.iter().map(|s| s[c])),
+        Col::Estimate => opt(&|e| e.value),
+        Col::StdError => opt(&|e| e.std_error),
+        Col::LogEstimate => opt(&|e| e.log_value),
+        Col::ClosedForm => D::opt_f64s(closed_form.iter().copied()),
+        Col::Ess => D::f64s(e.iter().map(|e| e.ess)),
+        Col::NKilled => D::u64s(e.iter().map(|e| e.n_killed)),
+        Col::NFailed => D::u64s(e.iter().map(|e| e.n_failed)),
+        Col::Degenerate => D::bools(e.iter().map(|e| e.ess < ESS_WARNING)),
+    })
+    .expect("the expectation table follows its schema")
+}
+
+/// A shard's partial table: one row per start point it touches and piece.
+fn partial_table(
+    partial: &ExpectPartial,
+    starts: &[Option<Vec<f64>>],
+    closed_form: &[Option<f64>],
+    m: usize,
+) -> cito_io::Table {
+    use schema::partial::ExpectCol as E;
+    let rows: Vec<(usize, &cito_engine::Piece<cito_engine::ExpectMoments>)> = partial
+        .pieces
+        .iter()
+        .flat_map(|(j, ps)| ps.iter().map(move |p| (*j, p)))
+        .collect();
+    let log = |v: f64| (v != f64::NEG_INFINITY).then_some(v);
+    schema::build(&schema::partial::expectation_columns(m), |col| match *col {
+        E::Start => D::u64s(rows.iter().map(|r| r.0 as u64)),
+        E::StartX(c) => D::f64s(
+            rows.iter()
+                .map(|r| starts[r.0].as_ref().expect("explicit")[c]),
+        ),
+        E::ClosedForm => D::opt_f64s(rows.iter().map(|r| closed_form[r.0])),
+        E::Piece => D::strs(
+            rows.iter()
+                .map(|r| crate::partial::piece_fields(r.1.kind).0),
+        ),
+        E::PieceA => D::u64s(
+            rows.iter()
+                .map(|r| crate::partial::piece_fields(r.1.kind).1),
+        ),
+        E::PieceB => D::u64s(
+            rows.iter()
+                .map(|r| crate::partial::piece_fields(r.1.kind).2),
+        ),
+        E::N => D::u64s(rows.iter().map(|r| r.1.value.n)),
+        E::NFailed => D::u64s(rows.iter().map(|r| r.1.value.n_failed)),
+        E::NKilled => D::u64s(rows.iter().map(|r| r.1.value.n_killed)),
+        E::Field(i) => D::opt_f64s(rows.iter().map(|r| {
+            let v = r.1.value.raw_fields()[i];
+            if i == 1 || i == 2 { Some(v) } else { log(v) }
+        })),
+    })
+    .expect("the partial table follows its schema")
 }
 
 fn identity(

@@ -218,8 +218,7 @@ pub(crate) fn run(args: &FiguresArgs) -> Result<ExitCode> {
 
         let meta = crate::run_cmd::ensemble_metadata(scenario, &cfg);
         let stats = crate::run_cmd::stats_table(scenario, &cfg, &out.steps, None);
-        let mut paths_meta = meta.clone();
-        paths_meta[1].1 = TableKind::Paths.name().into();
+        let mut paths_meta = crate::with_kind(meta.clone(), TableKind::Paths);
         paths_meta.push((schema::paths::KEEP.into(), cfg.keep_paths.to_string()));
         paths_meta.push((schema::paths::EVERY.into(), cfg.every.to_string()));
         let paths = out

@@ -12,8 +12,10 @@ mod bench_cmd;
 mod engine_flags;
 mod expect_cmd;
 mod figures_cmd;
+mod merge_cmd;
 mod moments_cmd;
 mod observe_cmd;
+mod partial;
 mod plan_cmd;
 mod plot_cmd;
 mod progress;
@@ -83,6 +85,9 @@ enum Command {
     /// Run a Monte Carlo ensemble (free, weighted or closed-loop) and write its
     /// per-step statistics to Parquet.
     Run(run_cmd::RunArgs),
+    /// Merge the partial files of every shard of a run (`cito run --shard I/N`) into
+    /// the run's statistics file: the same bytes as the run in one process.
+    Merge(merge_cmd::MergeArgs),
     /// Backward expectations C_0(x) of a terminal function (the dual backward formula,
     /// the paper's §2.3), or both sides of its identity with --identity.
     Expect(expect_cmd::ExpectArgs),
@@ -121,6 +126,7 @@ pub fn main() -> ExitCode {
         Command::Observe(args) => observe_cmd::run(&args),
         Command::Run(args) => run_cmd::run(&args),
         Command::Expect(args) => expect_cmd::run(&args),
+        Command::Merge(args) => merge_cmd::run(&args),
         Command::Bench(args) => bench_cmd::run(&args),
         Command::Validate(args) => validate_cmd::run(&args),
         Command::Plan(args) => plan_cmd::run(&args),
@@ -243,7 +249,16 @@ static COMMAND: OnceLock<String> = OnceLock::new();
 const UNRECORDED_SWITCHES: &[&str] = &["--quiet", "--no-clobber"];
 /// Flags with a value left out of `cito.command`: the thread count and the output
 /// paths (where a file is written does not change what is in it).
-const UNRECORDED_VALUES: &[&str] = &["--threads", "--out", "--out-dir", "--paths-out", "--report"];
+/// `--shard` too: a shard's partial file carries the command of the whole run, which
+/// its merged file must have.
+const UNRECORDED_VALUES: &[&str] = &[
+    "--threads",
+    "--out",
+    "--out-dir",
+    "--paths-out",
+    "--report",
+    "--shard",
+];
 
 /// The command line for the metadata: `cito` and the arguments as given, without
 /// [`UNRECORDED_SWITCHES`] and [`UNRECORDED_VALUES`] (in `--flag value` and
@@ -277,6 +292,20 @@ fn recorded_command(args: impl Iterator<Item = String>) -> String {
 /// The metadata every output file carries: version, kind, the build's git revision,
 /// the command line, the scenario (name, text, steps after `--steps`) and, for an
 /// observation scenario, the observation file and its SHA-256.
+/// `meta` with its `cito.kind` set to `kind` (a file written beside, or instead of, the
+/// file the metadata was made for).
+pub(crate) fn with_kind(
+    mut meta: Vec<(String, String)>,
+    kind: cito_io::schema::TableKind,
+) -> Vec<(String, String)> {
+    for (k, v) in &mut meta {
+        if k == cito_io::schema::KIND_KEY {
+            *v = kind.name().into();
+        }
+    }
+    meta
+}
+
 pub(crate) fn base_metadata(kind: &str, scenario: &Scenario) -> Vec<(String, String)> {
     use cito_io::schema::meta;
     let mut m = metadata_head(kind);

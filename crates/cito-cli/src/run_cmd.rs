@@ -3,7 +3,8 @@
 use anyhow::{Context, Result, bail};
 use cito_engine::SamplerInfo;
 use cito_engine::{
-    EngineError, PathRecord, Progress, RunConfig, RunOutput, StatsLevel, StepSummary,
+    EngineError, PartialRun, PathRecord, Progress, RunConfig, RunOutput, Shard, StatsLevel,
+    StepSummary,
 };
 use cito_io::Table;
 use cito_io::schema;
@@ -48,7 +49,13 @@ pub(crate) struct RunArgs {
     /// statistics (u_cov_) likewise by the control dimension.
     #[arg(long, value_name = "full|diag|mean")]
     stats: Option<StatsLevel>,
-    /// Output statistics (Parquet, written atomically).
+    /// Run only shard I of N (contiguous ranges of blocks; `auto/N` takes I from
+    /// SLURM_ARRAY_TASK_ID, JOB_COMPLETION_INDEX or CITO_SHARD_INDEX) and write its
+    /// partial statistics to --out; `cito merge` makes the run's file from all N.
+    /// Free and closed-loop runs only.
+    #[arg(long, value_name = "I/N|auto/N", value_parser = crate::partial::parse_shard)]
+    shard: Option<crate::partial::ShardArg>,
+    /// Output statistics (Parquet, written atomically); with --shard, the partial file.
     #[arg(long)]
     out: PathBuf,
     /// Also write the first --paths-keep paths every --paths-every steps (long format).
@@ -131,6 +138,28 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
             bail!("--paths-out and --out name the same file {}", p.display());
         }
     }
+    if args.shard.is_some() {
+        if args.sampler.interacting {
+            bail!(
+                "--shard: the {} sampler's particles interact (global resampling at every \
+                 step), so its ensemble does not split into independent shards; run it in \
+                 one process (free and closed-loop runs shard)",
+                args.sampler.name
+            );
+        }
+        if args.quantiles {
+            bail!(
+                "--shard and --quantiles: a sharded run does not yet merge quantile \
+                 histograms; run --quantiles in one process"
+            );
+        }
+        if args.paths_out.is_some() {
+            bail!(
+                "--shard and --paths-out: a shard records no paths; record them with a \
+                 separate small run (path i is the same path in every run of the same seed)"
+            );
+        }
+    }
     let scenario = crate::load_scenario(&args.scenario, args.engine.steps)?;
     let cfg = RunConfig {
         block: args.engine.block,
@@ -149,6 +178,10 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
         ..RunConfig::new(args.sampler, args.paths, args.seed)
     }
     .with_stats(args.stats, &scenario.spec);
+    if let Some(arg) = args.shard {
+        let shard = arg.resolve(|v| std::env::var(v).ok())?;
+        return run_shard(args, &scenario, &cfg, shard);
+    }
     let steps = scenario.spec.steps as u64;
     let bar = crate::progress::Bar::new(args.paths.saturating_mul(steps), "cito run");
     let start = Instant::now();
@@ -182,8 +215,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
     // The statistics and the paths are written together: all or none.
     match (&args.paths_out, &out.paths) {
         (Some(path), Some(rec)) => {
-            let mut paths_meta = meta.clone();
-            paths_meta[1].1 = "paths".into();
+            let mut paths_meta = crate::with_kind(meta.clone(), schema::TableKind::Paths);
             paths_meta.push((schema::paths::KEEP.into(), args.paths_keep.to_string()));
             paths_meta.push((schema::paths::EVERY.into(), args.paths_every.to_string()));
             let paths = paths_table(&scenario, rec);
@@ -200,6 +232,73 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
             args.sampler.name,
             wall,
             path_steps / wall
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+struct ShardRun<'a> {
+    cfg: &'a RunConfig,
+    shard: Shard,
+    progress: &'a dyn Progress,
+}
+
+impl ModelVisitor for ShardRun<'_> {
+    type Output = Result<PartialRun, EngineError>;
+    fn visit<M: Model>(self, model: &M) -> Self::Output {
+        cito_engine::run_shard(model, self.cfg, self.shard, self.progress)
+    }
+}
+
+/// `cito run --shard`: one shard's partial statistics to `--out`, with the metadata
+/// of the whole run's file (`cito merge` writes it) and the shard's keys.
+fn run_shard(
+    args: &RunArgs,
+    scenario: &Scenario,
+    cfg: &RunConfig,
+    shard: Shard,
+) -> Result<ExitCode> {
+    let n_blocks = cito_engine::block_ranges(cfg).len() as u64;
+    let blocks = shard.blocks(n_blocks);
+    let shard_paths = blocks.end.saturating_mul(cfg.block as u64).min(cfg.paths)
+        - blocks.start.saturating_mul(cfg.block as u64).min(cfg.paths);
+    let steps = scenario.spec.steps as u64;
+    let bar = crate::progress::Bar::new(shard_paths.saturating_mul(steps), "cito run");
+    let start = Instant::now();
+    let visitor = ShardRun {
+        cfg,
+        shard,
+        progress: &bar,
+    };
+    let run = cito_engine::with_threads(args.engine.threads, || scenario.visit(visitor))?
+        .with_context(|| {
+            format!(
+                "{}: shard {shard} of the {} run failed",
+                args.scenario.display(),
+                args.sampler.name
+            )
+        })?;
+    let wall = start.elapsed().as_secs_f64();
+    bar.finish();
+    let mut meta = crate::with_kind(
+        ensemble_metadata(scenario, cfg),
+        cito_io::schema::TableKind::Partial,
+    );
+    let (table, added) = crate::partial::partial_table(
+        &run,
+        &scenario.spec.state_names,
+        &scenario.spec.control_names,
+    )?;
+    meta.extend(added);
+    crate::write_tables(&[(&args.out, &table, &meta)])?;
+    if !crate::progress::quiet() {
+        eprintln!(
+            "cito run: shard {shard}: blocks {}..{} of {n_blocks}, {shard_paths} paths × {steps} \
+             steps, {:.3} s wall, {:.3e} path-steps/s",
+            run.blocks.start,
+            run.blocks.end,
+            wall,
+            shard_paths as f64 * steps as f64 / wall
         );
     }
     Ok(ExitCode::SUCCESS)
@@ -260,18 +359,48 @@ pub(crate) fn stats_table(
     steps: &[StepSummary],
     quantiles: Option<&[Vec<[Option<f64>; 5]>]>,
 ) -> Table {
+    let shape = StatsShape {
+        states: &scenario.spec.state_names,
+        controls: &scenario.spec.control_names,
+        control: cfg.sampler.control,
+        stats: cfg.stats,
+        control_stats: cfg.control_stats,
+    };
+    stats_table_of(&shape, steps, quantiles)
+}
+
+/// What decides the columns of a statistics table.
+pub(crate) struct StatsShape<'a> {
+    /// The state names.
+    pub(crate) states: &'a [String],
+    /// The control names.
+    pub(crate) controls: &'a [String],
+    /// Whether the sampler reports controls (closed-loop).
+    pub(crate) control: bool,
+    /// The second moments kept of the states.
+    pub(crate) stats: StatsLevel,
+    /// The second moments kept of the controls.
+    pub(crate) control_stats: StatsLevel,
+}
+
+/// [`stats_table`] of a run of that shape (also `cito merge`, which has no scenario
+/// to load).
+pub(crate) fn stats_table_of(
+    shape: &StatsShape<'_>,
+    steps: &[StepSummary],
+    quantiles: Option<&[Vec<[Option<f64>; 5]>]>,
+) -> Table {
     use cito_io::ColumnData as D;
     use cito_io::schema::ensemble::{self, Col};
-    let spec = &scenario.spec;
-    let (m, p) = (spec.state_names.len(), spec.control_names.len());
-    let closed = cfg.sampler.control;
+    let (m, p) = (shape.states.len(), shape.controls.len());
+    let closed = shape.control;
     let opt = |f: &dyn Fn(&StepSummary) -> Option<f64>| D::opt_f64s(steps.iter().map(f));
     let columns = ensemble::columns_with(
-        &spec.state_names,
-        &spec.control_names,
+        shape.states,
+        shape.controls,
         quantiles.is_some(),
-        schema_stats(cfg.stats),
-        schema_stats(cfg.control_stats),
+        schema_stats(shape.stats),
+        schema_stats(shape.control_stats),
     );
     cito_io::schema::build(&columns, |col| match *col {
         Col::Step => D::u64s(steps.iter().map(|s| s.step as u64)),

@@ -24,28 +24,38 @@
 //!   start points with a log-scale discount ([`expect`]); the weighted side of the
 //!   identity eq:d_01 is [`weighted_terminal_mean`].
 //!
-//! Blocks are the unit of a later sharded run: a shard runs a range of blocks and its
-//! partial statistics merge, in global block order, to the same bytes.
+//! Blocks are the unit of a sharded run ([`run_shard`]): a shard runs a contiguous
+//! range of blocks of a free or closed-loop run, and its partial statistics
+//! ([`PartialRun`]) merge ([`merge_partials`]) to the same bits as the whole run in one
+//! process, for any number of shards: the merge order ([`merge_order`]) is fixed by
+//! `(paths, block)` alone.
 #![warn(missing_docs)]
 
 mod collect;
 mod expect;
 mod independent;
+pub mod merge_order;
 mod particles;
 mod paths;
 pub mod registry;
+mod shard;
 mod summary;
 
 pub use cito_samplers::backward::Estimate;
+pub use cito_samplers::backward::ExpectMoments;
 pub use cito_samplers::closed_loop::Covariance;
 pub use cito_samplers::weighted::Proposal;
 pub use cito_samplers::{BlockRange, BlockReport, Reference, Sampler, SamplerInfo};
 pub use collect::{Collector, Moments, QUANTILE_LEVELS, QuantileRanges, Quantiles, StepStats};
 pub use expect::{
-    DRAWN_START, ExpectConfig, expect, expect_with, weighted_terminal_mean,
-    weighted_terminal_mean_with,
+    DRAWN_START, ExpectConfig, ExpectPartial, StartPieces, expect, expect_shard, expect_with,
+    merge_expect_pieces, weighted_terminal_mean, weighted_terminal_mean_with,
 };
+pub use merge_order::{AssembleError, CHUNK_BLOCKS, Piece, PieceKind};
 pub use paths::PathRecord;
+pub use shard::{
+    PartialRun, Shard, ShardPieces, ShardStats, merge_partials, run_shard, run_shard_collecting,
+};
 pub use summary::StepSummary;
 
 use cito_model::Model;

@@ -578,11 +578,7 @@ mod tests {
             let mut cum: Vec<f64> = (0..n)
                 .flat_map(|j| {
                     let p = pos(j);
-                    [
-                        p,
-                        f64::from_bits(p.to_bits() - 1),
-                        f64::from_bits(p.to_bits() + 1),
-                    ]
+                    [p, p.next_down(), p.next_up()]
                 })
                 .collect();
             cum.extend([0.0, total, total * 0.5, total * 1.0000001]);

@@ -37,6 +37,56 @@ pub fn names() -> String {
         .join(", ")
 }
 
+/// Work to do with a sampler, whatever its type: what [`dispatch`] hands the
+/// registered sampler of a name to.
+pub(crate) trait SamplerJob<M: Model> {
+    /// The job's result.
+    type Output;
+    /// Does the job with `sampler`.
+    fn with<S: cito_samplers::Sampler<M>>(self, sampler: &S) -> Self::Output;
+}
+
+/// Builds the registered sampler `cfg.sampler` (with the options of `cfg`) and hands
+/// it to `job`.
+pub(crate) fn dispatch<M: Model, J: SamplerJob<M>>(
+    model: &M,
+    cfg: &RunConfig,
+    job: J,
+) -> Result<J::Output, EngineError> {
+    Ok(match cfg.sampler.name {
+        "free" => job.with(&Free),
+        "weighted" => match cfg.proposal {
+            Proposal::Bootstrap => job.with(&Weighted),
+            Proposal::Guided => job.with(&Guided::new(model)?),
+        },
+        "closed-loop" => job.with(&ClosedLoop::with_covariance(
+            model,
+            cfg.closed_loop_drawn,
+            cfg.closed_loop_covariance,
+        )?),
+        other => {
+            return Err(EngineError::Config(format!(
+                "sampler `{other}` is not registered; run it with cito_engine::run_sampler"
+            )));
+        }
+    })
+}
+
+/// A whole run.
+struct RunJob<'a, M, C> {
+    model: &'a M,
+    cfg: &'a RunConfig,
+    collector: &'a C,
+    progress: &'a dyn Progress,
+}
+
+impl<M: Model, C: Collector> SamplerJob<M> for RunJob<'_, M, C> {
+    type Output = Result<RunOutput<C::Acc>, EngineError>;
+    fn with<S: cito_samplers::Sampler<M>>(self, sampler: &S) -> Self::Output {
+        run_sampler(self.model, sampler, self.cfg, self.collector, self.progress)
+    }
+}
+
 /// Runs the registered sampler `cfg.sampler` (with the options of `cfg`).
 pub(crate) fn run<M: Model, C: Collector>(
     model: &M,
@@ -44,24 +94,13 @@ pub(crate) fn run<M: Model, C: Collector>(
     collector: &C,
     progress: &dyn Progress,
 ) -> Result<RunOutput<C::Acc>, EngineError> {
-    match cfg.sampler.name {
-        "free" => run_sampler(model, &Free, cfg, collector, progress),
-        "weighted" => match cfg.proposal {
-            Proposal::Bootstrap => run_sampler(model, &Weighted, cfg, collector, progress),
-            Proposal::Guided => run_sampler(model, &Guided::new(model)?, cfg, collector, progress),
-        },
-        "closed-loop" => {
-            let s = ClosedLoop::with_covariance(
-                model,
-                cfg.closed_loop_drawn,
-                cfg.closed_loop_covariance,
-            )?;
-            run_sampler(model, &s, cfg, collector, progress)
-        }
-        other => Err(EngineError::Config(format!(
-            "sampler `{other}` is not registered; run it with cito_engine::run_sampler"
-        ))),
-    }
+    let job = RunJob {
+        model,
+        cfg,
+        collector,
+        progress,
+    };
+    dispatch(model, cfg, job)?
 }
 
 /// The metadata of the sampler's options in `cfg` (only those it reads).

@@ -124,17 +124,21 @@ pub enum TableKind {
     Validation,
     /// `cito validate --calibrate --report`: one row per seed.
     Calibration,
+    /// `cito run --shard I/N --out`: a shard's mergeable accumulators, one row per
+    /// piece of the merge order and step (read by `cito merge`).
+    Partial,
 }
 
 impl TableKind {
     /// Every kind.
-    pub const ALL: [TableKind; 6] = [
+    pub const ALL: [TableKind; 7] = [
         TableKind::Moments,
         TableKind::Ensemble,
         TableKind::Paths,
         TableKind::Expectation,
         TableKind::Validation,
         TableKind::Calibration,
+        TableKind::Partial,
     ];
 
     /// The `cito.kind` value.
@@ -146,6 +150,7 @@ impl TableKind {
             TableKind::Expectation => "expectation",
             TableKind::Validation => "validation",
             TableKind::Calibration => "calibration",
+            TableKind::Partial => "partial",
         }
     }
 
@@ -165,6 +170,7 @@ impl TableKind {
             TableKind::Expectation => expectation::METADATA,
             TableKind::Validation => validation::METADATA,
             TableKind::Calibration => calibration::METADATA,
+            TableKind::Partial => partial::METADATA,
         }
     }
 }
@@ -754,6 +760,278 @@ pub mod ensemble {
             for (l, &level) in QUANTILE_LEVELS.iter().enumerate() {
                 c.push(ColumnSpec::opt_f64(quantile(level, a), Col::Quantile(l, s)));
             }
+        }
+        c
+    }
+}
+
+/// `cito run --shard I/N --out part.parquet`: the mergeable accumulators of one
+/// shard of a free or closed-loop run (README, "Scaling out"). One row per piece of
+/// the merge order and step; the columns of the states' moments (`x_…`) and of the
+/// controls' (`u_…`, closed-loop only) are the stored fields of the accumulator, the
+/// vectors by index (`x_pivot_0`, …). The metadata are those of the merged file
+/// (`cito.kind = partial`) followed by the shard's keys.
+pub mod partial {
+    use super::{ColumnSpec, ColumnType};
+
+    /// The piece's kind: `node`, `prefix` or `block`.
+    pub const PIECE: &str = "piece";
+    /// Node: its level; prefix: its chunk; block: its index.
+    pub const PIECE_A: &str = "piece_a";
+    /// Node: its index; prefix: its length in blocks; block: 0.
+    pub const PIECE_B: &str = "piece_b";
+    /// The step index k.
+    pub const STEP: &str = "step";
+    /// The time t_k.
+    pub const T: &str = "t";
+    /// Paths failed.
+    pub const N_FAILED: &str = "n_failed";
+    /// Proposal fallbacks.
+    pub const N_FALLBACK: &str = "n_fallback";
+    /// `ln Σ w` of the incoming weights (null for `−∞`: no weights).
+    pub const LOG_W_IN: &str = "log_w_in";
+    /// Prefix of the states' accumulator columns.
+    pub const STATES: &str = "x_";
+    /// Prefix of the controls' accumulator columns.
+    pub const CONTROLS: &str = "u_";
+    /// Piece kinds, as written in [`PIECE`].
+    pub const PIECE_NODE: &str = "node";
+    /// See [`PIECE_NODE`].
+    pub const PIECE_PREFIX: &str = "prefix";
+    /// See [`PIECE_NODE`].
+    pub const PIECE_BLOCK: &str = "block";
+
+    /// `I/N`: which shard of how many.
+    pub const SHARD: &str = "cito.shard";
+    /// `a..b`: the shard's blocks.
+    pub const SHARD_BLOCKS: &str = "cito.shard_blocks";
+    /// `p..q`: the shard's paths.
+    pub const SHARD_PATHS: &str = "cito.shard_paths";
+    /// The run's number of blocks.
+    pub const BLOCKS: &str = "cito.blocks";
+    /// The state names, comma-separated.
+    pub const STATE_NAMES: &str = "cito.state_names";
+    /// The control names, comma-separated (closed-loop).
+    pub const CONTROL_NAMES: &str = "cito.control_names";
+    /// The kind of the merged file: `ensemble` (`cito run --shard`) or `expectation`
+    /// (`cito expect --shard`).
+    pub const MERGES_TO: &str = "cito.merges_to";
+    /// Expectations: the number of start points (the shard's range is of the
+    /// `(start point, block)` pairs, start-major).
+    pub const STARTS: &str = "cito.starts";
+    /// Expectations: `log Π_k N_k`, applied at the merge.
+    pub const LOG_NORMALISER: &str = "cito.log_normaliser";
+    /// The keys that differ between the shards of one run (everything else is the
+    /// run's identity and must agree).
+    pub const SHARD_KEYS: &[&str] = &[SHARD, SHARD_BLOCKS, SHARD_PATHS];
+    /// The keys a partial file adds to its merged file's metadata.
+    pub const ADDED: &[&str] = &[
+        MERGES_TO,
+        SHARD,
+        SHARD_BLOCKS,
+        SHARD_PATHS,
+        BLOCKS,
+        STARTS,
+        LOG_NORMALISER,
+        STATE_NAMES,
+        CONTROL_NAMES,
+    ];
+
+    /// The metadata keys, in order: the merged file's (ensemble or expectation), then
+    /// the keys of [`ADDED`] it carries.
+    pub const METADATA: &[&str] = &[
+        super::meta::VERSION,
+        super::meta::KIND,
+        super::meta::GIT_REVISION,
+        super::meta::COMMAND,
+        super::meta::SCENARIO_NAME,
+        super::meta::SCENARIO,
+        super::meta::STEPS,
+        super::meta::OBSERVATIONS_FILE,
+        super::meta::OBSERVATIONS_SHA256,
+        super::meta::PARAMETERS,
+        super::meta::SAMPLER,
+        super::meta::SEED,
+        super::meta::PATHS,
+        super::meta::BLOCK,
+        super::meta::STRICT,
+        super::meta::CLOSED_LOOP_START,
+        super::meta::CLOSED_LOOP_COVARIANCE,
+        super::meta::STATS,
+        super::meta::CONTROL_STATS,
+        super::expectation::TERMINAL,
+        super::expectation::EXACT,
+        super::expectation::ESS_WARNING,
+        MERGES_TO,
+        SHARD,
+        SHARD_BLOCKS,
+        SHARD_PATHS,
+        BLOCKS,
+        STARTS,
+        LOG_NORMALISER,
+        STATE_NAMES,
+        CONTROL_NAMES,
+    ];
+
+    /// Which accumulator a column belongs to.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    pub enum Part {
+        /// The states' (`x_`).
+        States,
+        /// The controls' (`u_`).
+        Controls,
+    }
+
+    impl Part {
+        fn prefix(self) -> &'static str {
+            match self {
+                Part::States => STATES,
+                Part::Controls => CONTROLS,
+            }
+        }
+    }
+
+    /// What a column holds.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    pub enum Col {
+        /// `piece`.
+        Piece,
+        /// `piece_a`.
+        PieceA,
+        /// `piece_b`.
+        PieceB,
+        /// `step`.
+        Step,
+        /// `t`.
+        T,
+        /// `n_failed`.
+        NFailed,
+        /// `n_fallback`.
+        NFallback,
+        /// `log_w_in`.
+        LogWIn,
+        /// `<part>count`.
+        Count(Part),
+        /// `<part>log_shift`.
+        LogShift(Part),
+        /// `<part>sum_w`.
+        SumW(Part),
+        /// `<part>sum_w2`.
+        SumW2(Part),
+        /// `<part>pivot_<i>`.
+        Pivot(Part, usize),
+        /// `<part>mean_<i>`.
+        Mean(Part, usize),
+        /// `<part>com_<i>`: the co-moments the level keeps, in the accumulator's order.
+        Com(Part, usize),
+    }
+
+    /// The columns of one accumulator: dimension `m`, `com` co-moments.
+    fn accumulator(out: &mut Vec<ColumnSpec<Col>>, part: Part, m: usize, com: usize) {
+        let p = part.prefix();
+        out.push(ColumnSpec::u64(format!("{p}count"), Col::Count(part)));
+        out.push(ColumnSpec::f64(
+            format!("{p}log_shift"),
+            Col::LogShift(part),
+        ));
+        out.push(ColumnSpec::f64(format!("{p}sum_w"), Col::SumW(part)));
+        out.push(ColumnSpec::f64(format!("{p}sum_w2"), Col::SumW2(part)));
+        for i in 0..m {
+            out.push(ColumnSpec::f64(
+                format!("{p}pivot_{i}"),
+                Col::Pivot(part, i),
+            ));
+        }
+        for i in 0..m {
+            out.push(ColumnSpec::f64(format!("{p}mean_{i}"), Col::Mean(part, i)));
+        }
+        for i in 0..com {
+            out.push(ColumnSpec::f64(format!("{p}com_{i}"), Col::Com(part, i)));
+        }
+    }
+
+    /// Expectations (`cito expect --shard`): the start point.
+    pub const START: &str = "start";
+    /// Expectations: prefix of the start point's coordinates (`start_x_0`, …).
+    pub const START_X: &str = "start_x_";
+    /// Expectations: the closed form at the start point (null off the exact case).
+    pub const CLOSED_FORM: &str = "closed_form";
+    /// Expectations: values pushed.
+    pub const N: &str = "n";
+    /// Expectations: paths of discount zero.
+    pub const N_KILLED: &str = "n_killed";
+    /// Expectations: the accumulator's float fields (`log_scale`, `mean`, `m2`,
+    /// `log_w`, `log_w2`; a null log is `−∞`).
+    pub const EXPECT_FIELDS: [&str; 5] = ["log_scale", "mean", "m2", "log_w", "log_w2"];
+
+    /// What a column of an expectation's partial file holds.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    pub enum ExpectCol {
+        /// `start`.
+        Start,
+        /// `start_x_<i>`.
+        StartX(usize),
+        /// `closed_form`.
+        ClosedForm,
+        /// `piece`.
+        Piece,
+        /// `piece_a`.
+        PieceA,
+        /// `piece_b`.
+        PieceB,
+        /// `n`.
+        N,
+        /// `n_failed`.
+        NFailed,
+        /// `n_killed`.
+        NKilled,
+        /// One of [`EXPECT_FIELDS`] (nullable: the logs may be `−∞`).
+        Field(usize),
+    }
+
+    /// The columns of an expectation's partial file, for dimension `m`.
+    pub fn expectation_columns(m: usize) -> Vec<ColumnSpec<ExpectCol>> {
+        let mut c = vec![ColumnSpec::u64(START, ExpectCol::Start)];
+        for i in 0..m {
+            c.push(ColumnSpec::f64(
+                format!("{START_X}{i}"),
+                ExpectCol::StartX(i),
+            ));
+        }
+        c.push(ColumnSpec::opt_f64(CLOSED_FORM, ExpectCol::ClosedForm));
+        c.push(ColumnSpec::new(
+            PIECE,
+            ColumnType::Str,
+            false,
+            ExpectCol::Piece,
+        ));
+        c.push(ColumnSpec::u64(PIECE_A, ExpectCol::PieceA));
+        c.push(ColumnSpec::u64(PIECE_B, ExpectCol::PieceB));
+        c.push(ColumnSpec::u64(N, ExpectCol::N));
+        c.push(ColumnSpec::u64(N_FAILED, ExpectCol::NFailed));
+        c.push(ColumnSpec::u64(N_KILLED, ExpectCol::NKilled));
+        for (i, f) in EXPECT_FIELDS.iter().enumerate() {
+            c.push(ColumnSpec::opt_f64(*f, ExpectCol::Field(i)));
+        }
+        c
+    }
+
+    /// The columns, in order: the states' accumulator of dimension `m` with `com`
+    /// co-moments, and the controls' (`(p, com)`) when the sampler reports controls.
+    pub fn columns(m: usize, com: usize, controls: Option<(usize, usize)>) -> Vec<ColumnSpec<Col>> {
+        let mut c = vec![
+            ColumnSpec::new(PIECE, ColumnType::Str, false, Col::Piece),
+            ColumnSpec::u64(PIECE_A, Col::PieceA),
+            ColumnSpec::u64(PIECE_B, Col::PieceB),
+            ColumnSpec::u64(STEP, Col::Step),
+            ColumnSpec::f64(T, Col::T),
+            ColumnSpec::u64(N_FAILED, Col::NFailed),
+            ColumnSpec::u64(N_FALLBACK, Col::NFallback),
+            ColumnSpec::opt_f64(LOG_W_IN, Col::LogWIn),
+        ];
+        accumulator(&mut c, Part::States, m, com);
+        if let Some((p, com)) = controls {
+            accumulator(&mut c, Part::Controls, p, com);
         }
         c
     }

@@ -52,6 +52,30 @@ pub struct ExpectMoments {
     log_w2: f64,
 }
 
+impl ExpectMoments {
+    /// The stored floating-point fields, in order: `log_scale, mean, m2, log_w,
+    /// log_w2` (what a partial file keeps so that a merge elsewhere gives the same
+    /// bits; `n`, `n_failed` and `n_killed` are public).
+    pub fn raw_fields(&self) -> [f64; 5] {
+        [self.log_scale, self.mean, self.m2, self.log_w, self.log_w2]
+    }
+
+    /// The accumulator of stored fields ([`raw_fields`](Self::raw_fields)).
+    pub fn from_raw(n: u64, n_failed: u64, n_killed: u64, fields: [f64; 5]) -> Self {
+        let [log_scale, mean, m2, log_w, log_w2] = fields;
+        ExpectMoments {
+            n,
+            n_failed,
+            n_killed,
+            log_scale,
+            mean,
+            m2,
+            log_w,
+            log_w2,
+        }
+    }
+}
+
 impl Default for ExpectMoments {
     fn default() -> Self {
         ExpectMoments {

@@ -23,6 +23,6 @@ pub mod quantiles;
 pub mod resample;
 
 pub use logscale::{exp_nonpos, exp_nonpos_deg12};
-pub use moments::{BlockWeights, ParseStatsLevelError, StatsLevel, WeightedMoments};
+pub use moments::{BlockWeights, ParseStatsLevelError, RawMoments, StatsLevel, WeightedMoments};
 pub use quantiles::{HistogramError, MarginalHistogram};
 pub use resample::Resampler;

@@ -189,7 +189,7 @@ impl StatsLevel {
     }
 
     /// Number of co-moment entries kept for dimension `m`.
-    fn com_len(self, m: usize) -> usize {
+    pub fn com_len(self, m: usize) -> usize {
         match self {
             StatsLevel::Full => tri_len(m),
             StatsLevel::Diag => m,
@@ -329,5 +329,76 @@ impl WeightedMoments {
             "level mismatch: accumulator keeps {} statistics, got {}",
             self.level, level
         );
+    }
+}
+
+/// The stored state of a [`WeightedMoments`], field by field: what a partial
+/// statistics file keeps so that a merge elsewhere gives the same bits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RawMoments {
+    /// Dimension `m`.
+    pub m: usize,
+    /// The second moments kept.
+    pub level: StatsLevel,
+    /// Natural-log shift `s` of the stored weights.
+    pub log_shift: f64,
+    /// `Σ w e^{-s}`.
+    pub sum_w: f64,
+    /// `Σ (w e^{-s})²`.
+    pub sum_w2: f64,
+    /// Points added.
+    pub count: u64,
+    /// The pivot (`m`).
+    pub pivot: Vec<f64>,
+    /// The mean's offset from the pivot (`m`).
+    pub mean: Vec<f64>,
+    /// The co-moments the level keeps ([`StatsLevel::com_len`] of `m`).
+    pub com: Vec<f64>,
+}
+
+impl WeightedMoments {
+    /// The accumulator's stored state.
+    pub fn to_raw(&self) -> RawMoments {
+        RawMoments {
+            m: self.m,
+            level: self.level,
+            log_shift: self.log_shift,
+            sum_w: self.sum_w,
+            sum_w2: self.sum_w2,
+            count: self.count,
+            pivot: self.pivot.clone(),
+            mean: self.mean.clone(),
+            com: self.com.clone(),
+        }
+    }
+
+    /// The accumulator of a stored state ([`to_raw`](Self::to_raw)); refuses vectors
+    /// of the wrong length.
+    pub fn from_raw(raw: RawMoments) -> Result<Self, String> {
+        let com = raw.level.com_len(raw.m);
+        if raw.pivot.len() != raw.m || raw.mean.len() != raw.m || raw.com.len() != com {
+            return Err(format!(
+                "moments of dimension {} at level {} need {} pivot, {} mean and {com} \
+                 co-moment entries, found {}, {} and {}",
+                raw.m,
+                raw.level,
+                raw.m,
+                raw.m,
+                raw.pivot.len(),
+                raw.mean.len(),
+                raw.com.len()
+            ));
+        }
+        Ok(WeightedMoments {
+            m: raw.m,
+            log_shift: raw.log_shift,
+            sum_w: raw.sum_w,
+            sum_w2: raw.sum_w2,
+            count: raw.count,
+            pivot: raw.pivot,
+            mean: raw.mean,
+            level: raw.level,
+            com: raw.com,
+        })
     }
 }
