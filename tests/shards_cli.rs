@@ -224,6 +224,7 @@ fn what_does_not_shard_is_refused_before_any_work() {
     let out = dir.path().join("w.parquet");
     for (sampler, extra, says) in [
         ("weighted", vec!["--shard", "0/2"], "particles interact"),
+        ("weighted", vec!["--shard", "0/2"], "--features mpi"),
         ("free", vec!["--shard", "0/2", "--quantiles"], "--quantiles"),
         (
             "free",
@@ -238,6 +239,51 @@ fn what_does_not_shard_is_refused_before_any_work() {
         assert!(stderr(&o).contains(says), "{extra:?}: {}", stderr(&o));
         assert!(!out.exists());
     }
+}
+
+/// Started by an MPI launcher as one of several processes (its variables set by hand
+/// here), the build without MPI refuses before any work: every process would run the
+/// whole ensemble and write the same file. As the only process it runs as usual.
+/// (The `mpi` build's runs under a real `mpirun` are checked by scripts/ci/mpi.sh.)
+#[test]
+fn an_mpi_launch_of_the_build_without_mpi_is_refused() {
+    if cfg!(feature = "mpi") {
+        // The mpi build would start MPI on these made-up variables.
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let plain = dir.path().join("plain.parquet");
+    ok(cito_owned(&run_args("weighted", "300", &plain, &[])));
+    let out = dir.path().join("launched.parquet");
+    for (var, n) in [("OMPI_COMM_WORLD_SIZE", "2"), ("PMI_SIZE", "3")] {
+        for args in [
+            run_args("weighted", "300", &out, &[]),
+            expect_args(&out, &[]),
+        ] {
+            let o = Command::new(env!("CARGO_BIN_EXE_cito"))
+                .args(&args)
+                .env(var, n)
+                .output()
+                .unwrap();
+            assert_eq!(
+                o.status.code(),
+                Some(2),
+                "{var}={n} {args:?}: {}",
+                stderr(&o)
+            );
+            let says = format!("one of {n} MPI processes ({var} = {n})");
+            assert!(stderr(&o).contains(&says), "{}", stderr(&o));
+            assert!(stderr(&o).contains("--features mpi"), "{}", stderr(&o));
+            assert!(!out.exists());
+        }
+    }
+    let o = Command::new(env!("CARGO_BIN_EXE_cito"))
+        .args(run_args("weighted", "300", &out, &[]))
+        .env("OMPI_COMM_WORLD_SIZE", "1")
+        .output()
+        .unwrap();
+    ok(o);
+    assert!(std::fs::read(&out).unwrap() == std::fs::read(&plain).unwrap());
 }
 
 /// `cito expect` on `linear-target` from three start points, 500 paths each in blocks

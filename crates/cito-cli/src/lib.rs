@@ -14,11 +14,13 @@ mod expect_cmd;
 mod figures_cmd;
 mod merge_cmd;
 mod moments_cmd;
+mod mpi_ranks;
 mod observe_cmd;
 mod partial;
 mod plan_cmd;
 mod plot_cmd;
 mod progress;
+mod run_across;
 mod run_cmd;
 mod validate_cmd;
 
@@ -121,7 +123,24 @@ pub fn main() -> ExitCode {
         cito_io::remove_temporary_files();
         std::process::exit(130);
     });
+    let name = match &cli.command {
+        Command::Moments(_) => "cito moments",
+        Command::Observe(_) => "cito observe",
+        Command::Run(_) => "cito run",
+        Command::Expect(_) => "cito expect",
+        Command::Merge(_) => "cito merge",
+        Command::Bench(_) => "cito bench",
+        Command::Validate(_) => "cito validate",
+        Command::Plan(_) => "cito plan",
+        Command::Plot(_) => "cito plot",
+        Command::Figures(_) => "cito figures",
+    };
+    // `cito run` decides itself (it runs across ranks in the mpi build).
     let result = match cli.command {
+        Command::Run(_) => Ok(()),
+        _ => mpi_ranks::refuse_multi_process(name),
+    }
+    .and_then(|()| match cli.command {
         Command::Moments(args) => moments_cmd::run(&args),
         Command::Observe(args) => observe_cmd::run(&args),
         Command::Run(args) => run_cmd::run(&args),
@@ -132,7 +151,7 @@ pub fn main() -> ExitCode {
         Command::Plan(args) => plan_cmd::run(&args),
         Command::Plot(cmd) => plot_cmd::run(&cmd),
         Command::Figures(args) => figures_cmd::run(&args),
-    };
+    });
     match result {
         Ok(code) => code,
         Err(e) => {

@@ -18,61 +18,61 @@ use std::time::Instant;
 #[derive(Debug, clap::Args)]
 pub(crate) struct RunArgs {
     /// Scenario file (TOML).
-    scenario: PathBuf,
+    pub(crate) scenario: PathBuf,
     /// free | weighted | closed-loop.
     #[arg(long, value_parser = cito_engine::registry::parse)]
-    sampler: &'static SamplerInfo,
+    pub(crate) sampler: &'static SamplerInfo,
     /// Number of paths N.
     #[arg(long, allow_hyphen_values = true, value_parser = crate::positive_count)]
-    paths: u64,
+    pub(crate) paths: u64,
     /// Seed: path i draws its noise from the stream (seed, i).
     #[arg(long)]
-    seed: u64,
+    pub(crate) seed: u64,
     #[command(flatten)]
-    engine: crate::engine_flags::EngineFlags,
+    pub(crate) engine: crate::engine_flags::EngineFlags,
     #[command(flatten)]
-    options: crate::engine_flags::SamplerFlags,
+    pub(crate) options: crate::engine_flags::SamplerFlags,
     /// Stop with an error at the first path that fails (free, closed-loop) instead of
     /// counting and dropping it.
     #[arg(long)]
-    strict: bool,
+    pub(crate) strict: bool,
     /// Also write the 5/25/50/75/95 % marginal quantiles of every state per step
     /// (columns q05_<a> … q95_<a>; bins from a pilot of the first block).
     #[arg(long)]
-    quantiles: bool,
+    pub(crate) quantiles: bool,
     /// Bins per coordinate of --quantiles (a quantile is exact to 1.5·span/bins).
     #[arg(long, default_value_t = 100, requires = "quantiles")]
-    quantile_bins: usize,
+    pub(crate) quantile_bins: usize,
     /// Second moments per step: full (every cov_<a>_<b>), diag (only the variances
     /// cov_<a>_<a>) or mean (no cov_ column); the values kept are those of full.
     /// Default: full when the state dimension m ≤ 40, diag above; the control
     /// statistics (u_cov_) likewise by the control dimension.
     #[arg(long, value_name = "full|diag|mean")]
-    stats: Option<StatsLevel>,
+    pub(crate) stats: Option<StatsLevel>,
     /// Run only shard I of N (contiguous ranges of blocks; `auto/N` takes I from
     /// SLURM_ARRAY_TASK_ID, JOB_COMPLETION_INDEX or CITO_SHARD_INDEX) and write its
     /// partial statistics to --out; `cito merge` makes the run's file from all N.
     /// Free and closed-loop runs only.
     #[arg(long, value_name = "I/N|auto/N", value_parser = crate::partial::parse_shard)]
-    shard: Option<crate::partial::ShardArg>,
+    pub(crate) shard: Option<crate::partial::ShardArg>,
     /// Output statistics (Parquet, written atomically); with --shard, the partial file.
     #[arg(long)]
-    out: PathBuf,
+    pub(crate) out: PathBuf,
     /// Also write the first --paths-keep paths every --paths-every steps (long format).
     #[arg(long)]
-    paths_out: Option<PathBuf>,
+    pub(crate) paths_out: Option<PathBuf>,
     /// Paths to keep for --paths-out.
     #[arg(long, default_value_t = 10, requires = "paths_out")]
-    paths_keep: u64,
+    pub(crate) paths_keep: u64,
     /// Keep every E-th step for --paths-out (and the last).
     #[arg(long, default_value_t = 1, requires = "paths_out", value_parser = crate::positive_count)]
-    paths_every: u64,
+    pub(crate) paths_every: u64,
     /// The old names of --paths-keep and --paths-every: refused with a hint (here
     /// `--every` would mean something else than in `cito validate` and `cito plan`).
     #[arg(long, hide = true, allow_hyphen_values = true)]
-    keep: Option<String>,
+    pub(crate) keep: Option<String>,
     #[arg(long, hide = true, allow_hyphen_values = true)]
-    every: Option<String>,
+    pub(crate) every: Option<String>,
 }
 
 struct Ensemble<'a> {
@@ -138,12 +138,17 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
             bail!("--paths-out and --out name the same file {}", p.display());
         }
     }
+    let launched = crate::mpi_ranks::launcher_size();
+    if let Some((size, var)) = launched {
+        crate::run_across::check_flags(args, size, var)?;
+    }
     if args.shard.is_some() {
         if args.sampler.interacting {
             bail!(
                 "--shard: the {} sampler's particles interact (global resampling at every \
                  step), so its ensemble does not split into independent shards; run it in \
-                 one process (free and closed-loop runs shard)",
+                 one process, or across processes with the MPI build (`cargo build \
+                 --release --features mpi`, then `mpirun -n R cito run …` without --shard)",
                 args.sampler.name
             );
         }
@@ -178,6 +183,10 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
         ..RunConfig::new(args.sampler, args.paths, args.seed)
     }
     .with_stats(args.stats, &scenario.spec);
+    #[cfg(feature = "mpi")]
+    if let Some((size, _)) = launched {
+        return crate::run_across::run(args, &scenario, &cfg, size);
+    }
     if let Some(arg) = args.shard {
         let shard = arg.resolve(|v| std::env::var(v).ok())?;
         return run_shard(args, &scenario, &cfg, shard);
@@ -196,7 +205,30 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
         })?;
     let wall = start.elapsed().as_secs_f64();
     bar.finish();
-    let mut meta = ensemble_metadata(&scenario, &cfg);
+    write_ensemble(args, &scenario, &cfg, &out)?;
+    if !crate::progress::quiet() {
+        let path_steps = args.paths as f64 * steps as f64;
+        eprintln!(
+            "cito run: {} × {} steps, {} sampler, {:.3} s wall, {:.3e} path-steps/s",
+            args.paths,
+            steps,
+            args.sampler.name,
+            wall,
+            path_steps / wall
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Writes a run's statistics to `--out` (and its paths to `--paths-out`): all or none.
+pub(crate) fn write_ensemble(
+    args: &RunArgs,
+    scenario: &Scenario,
+    cfg: &RunConfig,
+    out: &EnsembleOutput,
+) -> Result<()> {
+    let bins = args.quantiles.then_some(args.quantile_bins);
+    let mut meta = ensemble_metadata(scenario, cfg);
     let quantiles = args.quantiles.then(|| quantile_rows(&out.collected));
     if let Some(bins) = bins {
         meta.push((
@@ -211,30 +243,17 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
             fallbacks.to_string(),
         ));
     }
-    let table = stats_table(&scenario, &cfg, &out.steps, quantiles.as_deref());
-    // The statistics and the paths are written together: all or none.
+    let table = stats_table(scenario, cfg, &out.steps, quantiles.as_deref());
     match (&args.paths_out, &out.paths) {
         (Some(path), Some(rec)) => {
             let mut paths_meta = crate::with_kind(meta.clone(), schema::TableKind::Paths);
             paths_meta.push((schema::paths::KEEP.into(), args.paths_keep.to_string()));
             paths_meta.push((schema::paths::EVERY.into(), args.paths_every.to_string()));
-            let paths = paths_table(&scenario, rec);
-            crate::write_tables(&[(&args.out, &table, &meta), (path, &paths, &paths_meta)])?;
+            let paths = paths_table(scenario, rec);
+            crate::write_tables(&[(&args.out, &table, &meta), (path, &paths, &paths_meta)])
         }
-        _ => crate::write_tables(&[(&args.out, &table, &meta)])?,
+        _ => crate::write_tables(&[(&args.out, &table, &meta)]),
     }
-    if !crate::progress::quiet() {
-        let path_steps = args.paths as f64 * steps as f64;
-        eprintln!(
-            "cito run: {} × {} steps, {} sampler, {:.3} s wall, {:.3e} path-steps/s",
-            args.paths,
-            steps,
-            args.sampler.name,
-            wall,
-            path_steps / wall
-        );
-    }
-    Ok(ExitCode::SUCCESS)
 }
 
 struct ShardRun<'a> {
@@ -250,6 +269,13 @@ impl ModelVisitor for ShardRun<'_> {
     }
 }
 
+/// The paths of shard `shard` of a run of `n_blocks` blocks.
+pub(crate) fn shard_paths(cfg: &RunConfig, shard: Shard, n_blocks: u64) -> u64 {
+    let blocks = shard.blocks(n_blocks);
+    blocks.end.saturating_mul(cfg.block as u64).min(cfg.paths)
+        - blocks.start.saturating_mul(cfg.block as u64).min(cfg.paths)
+}
+
 /// `cito run --shard`: one shard's partial statistics to `--out`, with the metadata
 /// of the whole run's file (`cito merge` writes it) and the shard's keys.
 fn run_shard(
@@ -259,9 +285,7 @@ fn run_shard(
     shard: Shard,
 ) -> Result<ExitCode> {
     let n_blocks = cito_engine::block_ranges(cfg).len() as u64;
-    let blocks = shard.blocks(n_blocks);
-    let shard_paths = blocks.end.saturating_mul(cfg.block as u64).min(cfg.paths)
-        - blocks.start.saturating_mul(cfg.block as u64).min(cfg.paths);
+    let shard_paths = shard_paths(cfg, shard, n_blocks);
     let steps = scenario.spec.steps as u64;
     let bar = crate::progress::Bar::new(shard_paths.saturating_mul(steps), "cito run");
     let start = Instant::now();

@@ -31,16 +31,20 @@
 //! `(paths, block)` alone.
 #![warn(missing_docs)]
 
+mod across;
 mod collect;
 mod expect;
 mod independent;
 pub mod merge_order;
 mod particles;
+mod particles_ranks;
 mod paths;
+pub mod ranks;
 pub mod registry;
 mod shard;
 mod summary;
 
+pub use across::{run_across, run_sampler_across};
 pub use cito_samplers::backward::Estimate;
 pub use cito_samplers::backward::ExpectMoments;
 pub use cito_samplers::closed_loop::Covariance;
@@ -53,6 +57,7 @@ pub use expect::{
 };
 pub use merge_order::{AssembleError, CHUNK_BLOCKS, Piece, PieceKind};
 pub use paths::PathRecord;
+pub use ranks::{OneRank, Ranks, ThreadRanks};
 pub use shard::{
     PartialRun, Shard, ShardPieces, ShardStats, merge_partials, run_shard, run_shard_collecting,
 };
@@ -181,6 +186,13 @@ pub enum EngineError {
     /// An argument is out of range.
     #[error("{0}")]
     Config(String),
+    /// Another rank of a run across ranks failed (its own error is on its standard
+    /// error); every rank stops at the same collective.
+    #[error("rank {rank} failed and stopped the run (its error is on its own standard error)")]
+    Rank {
+        /// The rank that failed.
+        rank: usize,
+    },
 }
 
 /// Told how many path-steps are done, as blocks finish (for a progress bar).
@@ -276,6 +288,18 @@ pub(crate) fn moments_of<M: Model>(model: &M, info: &SamplerInfo, cfg: &RunConfi
         stats: cfg.stats,
         control_stats: cfg.control_stats,
     }
+}
+
+/// Makes rayon's global pool `threads` threads, for callers that must stay on their
+/// own thread (the MPI collectives of a run across ranks); once per process.
+pub fn set_global_threads(threads: usize) -> Result<(), EngineError> {
+    if threads == 0 {
+        return Err(EngineError::Config("--threads must be at least 1".into()));
+    }
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build_global()
+        .map_err(|e| EngineError::Config(format!("cannot start {threads} threads: {e}")))
 }
 
 /// Runs `f` on a rayon pool of `threads` threads (`None`: one per core). The result

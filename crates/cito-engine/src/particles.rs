@@ -23,7 +23,8 @@
 
 use crate::paths::PathRecord;
 use crate::{
-    Collector, EngineError, Progress, RunConfig, RunOutput, StepSummary, block_ranges, moments_of,
+    Collector, EngineError, Progress, RunConfig, RunOutput, StepStats, StepSummary, block_ranges,
+    moments_of,
 };
 use cito_model::Model;
 use cito_paths::{DOMAIN_RESAMPLE, scalar_stream};
@@ -49,7 +50,7 @@ struct Workspace {
 }
 
 /// The accumulators of one step, merged in block order.
-fn merge_in_order<C: Collector>(collector: &C, parts: Vec<C::Acc>, k: usize) -> C::Acc {
+pub(crate) fn merge_in_order<C: Collector>(collector: &C, parts: Vec<C::Acc>, k: usize) -> C::Acc {
     let mut total = collector.empty(k);
     for p in parts {
         collector.merge(&mut total, p);
@@ -58,12 +59,12 @@ fn merge_in_order<C: Collector>(collector: &C, parts: Vec<C::Acc>, k: usize) -> 
 }
 
 /// The weights of a particle block's report.
-fn weights<'r>(r: &BlockReport<'r>) -> Weights<'r> {
+pub(crate) fn weights<'r>(r: &BlockReport<'r>) -> Weights<'r> {
     r.weights.expect("a particle sampler reports weights")
 }
 
 /// The block as a particle system.
-fn particles<'a, M: Model, S: Sampler<M>>(
+pub(crate) fn particles<'a, M: Model, S: Sampler<M>>(
     sampler: &S,
     b: &'a mut S::Block,
 ) -> &'a mut dyn Particles {
@@ -175,45 +176,16 @@ pub(crate) fn run<M: Model, S: Sampler<M>, C: Collector>(
             both.observe(&mut acc, k + 1, &sampler.report(b, k + 1));
             Ok(acc)
         };
-        let parts: Result<Vec<_>, SampleError> = match pending {
-            Pending::None => blocks.par_iter_mut().map(step_block).collect(),
-            Pending::Shift(shift) => blocks
-                .par_iter_mut()
-                .map(|b| {
-                    particles(sampler, b).shift_log_weights(shift);
-                    step_block(b)
-                })
-                .collect(),
-            Pending::Install => blocks
-                .par_iter_mut()
-                .zip(ws.spares.par_drain(..))
-                .map(|(b, x)| {
-                    particles(sampler, b).install(x);
-                    step_block(b)
-                })
-                .collect(),
-        };
+        let parts = step_all(sampler, &mut blocks, pending, &mut ws.spares, step_block);
         let (s, c) = merge_in_order(&both, parts?, k + 1);
         progress.advance(cfg.paths);
         if s.x.count() == 0 {
             return Err(EngineError::AllKilled { step: k + 1 });
         }
-        // Ẑ_k = Σ wᵢ Gᵢ / Σ wᵢ over the incoming weights.
-        let log_out = s.x.sum_weights_log();
-        let log_z_step = log_out - s.log_w_in;
-        log_z += log_z_step;
-        let ess = s.x.ess();
-        let resample = cfg.resample_threshold > 0.0
-            && (cfg.resample_threshold >= 1.0 || ess < cfg.resample_threshold * n_total as f64);
+        let (log_out, resample, summary) =
+            step_summary(&s, cfg, k + 1, spec.time(k + 1), &mut log_z);
         let t = spec.time(k + 1);
-        summaries.push(StepSummary::from_stats(
-            k + 1,
-            t,
-            &s,
-            Some(resample),
-            Some(log_z_step),
-            Some(log_z),
-        ));
+        summaries.push(summary);
         collected.push(c);
         record_paths(sampler, &mut records, &blocks, k + 1, t, steps);
         pending = if resample {
@@ -240,9 +212,58 @@ pub(crate) fn run<M: Model, S: Sampler<M>, C: Collector>(
     ))
 }
 
+/// Runs `step_block` on every block, after what the previous step left (`pending`;
+/// `spares` holds the resampled states of [`Pending::Install`], drained).
+pub(crate) fn step_all<M: Model, S: Sampler<M>, A: Send>(
+    sampler: &S,
+    blocks: &mut [S::Block],
+    pending: Pending,
+    spares: &mut Vec<Vec<f64>>,
+    step_block: impl Fn(&mut S::Block) -> Result<A, SampleError> + Sync + Send,
+) -> Result<Vec<A>, SampleError> {
+    match pending {
+        Pending::None => blocks.par_iter_mut().map(step_block).collect(),
+        Pending::Shift(shift) => blocks
+            .par_iter_mut()
+            .map(|b| {
+                particles(sampler, b).shift_log_weights(shift);
+                step_block(b)
+            })
+            .collect(),
+        Pending::Install => blocks
+            .par_iter_mut()
+            .zip(spares.par_drain(..))
+            .map(|(b, x)| {
+                particles(sampler, b).install(x);
+                step_block(b)
+            })
+            .collect(),
+    }
+}
+
+/// Step `k`'s summary from its merged statistics `s`, adding its `ln Ẑ_k` to `log_z`;
+/// also `ln Σ w` of the outgoing weights and whether to resample.
+pub(crate) fn step_summary(
+    s: &StepStats,
+    cfg: &RunConfig,
+    k: usize,
+    t: f64,
+    log_z: &mut f64,
+) -> (f64, bool, StepSummary) {
+    // Ẑ_k = Σ wᵢ Gᵢ / Σ wᵢ over the incoming weights.
+    let log_out = s.x.sum_weights_log();
+    let log_z_step = log_out - s.log_w_in;
+    *log_z += log_z_step;
+    let ess = s.x.ess();
+    let resample = cfg.resample_threshold > 0.0
+        && (cfg.resample_threshold >= 1.0 || ess < cfg.resample_threshold * cfg.paths as f64);
+    let summary = StepSummary::from_stats(k, t, s, Some(resample), Some(log_z_step), Some(*log_z));
+    (log_out, resample, summary)
+}
+
 /// What the blocks still have to do before their next step.
 #[derive(Clone, Copy)]
-enum Pending {
+pub(crate) enum Pending {
     None,
     /// Subtract this from every log-weight.
     Shift(f64),
@@ -497,7 +518,15 @@ fn gather_sorted(
 /// and the exact count can only differ when both are within `~5εN ≪ 1` of the same
 /// integer, i.e. by at most one (`N < 2³²`). The correction compares against the
 /// computed positions themselves, so the result is the exact count.
-fn first_slots(cum: &[f64], f: f64, off: f64, u: f64, step: f64, n: usize, a: &mut [u32]) {
+pub(crate) fn first_slots(
+    cum: &[f64],
+    f: f64,
+    off: f64,
+    u: f64,
+    step: f64,
+    n: usize,
+    a: &mut [u32],
+) {
     let nf = n as f64;
     let inv_step = 1.0 / step;
     let pos = |j: f64| (j + u) * step;

@@ -130,7 +130,7 @@ pub fn run_shard_collecting<M: Model, C: Collector>(
     dispatch(model, cfg, job)?
 }
 
-fn shard_of<M: Model, S: Sampler<M>, C: Collector>(
+pub(crate) fn shard_of<M: Model, S: Sampler<M>, C: Collector>(
     model: &M,
     sampler: &S,
     cfg: &RunConfig,
@@ -143,7 +143,7 @@ fn shard_of<M: Model, S: Sampler<M>, C: Collector>(
         return Err(EngineError::Config(format!(
             "--shard: the {} sampler's particles interact (global resampling at every \
              step), so its ensemble does not split into independent shards; run it in \
-             one process",
+             one process, or across ranks (`run_across`; the command line's mpi build)",
             info.name
         )));
     }
