@@ -5,8 +5,8 @@
 #   scripts/ci/mpi.sh
 #
 # Installs Debian's Open MPI and libclang (rsmpi's bindgen) with apt-get when mpicc,
-# mpirun or libclang is missing (as root), builds `cargo build --release --features
-# mpi` (target/release/cito becomes the mpi build: run this after the tests), then
+# mpirun or libclang is missing (as root), lints and builds the mpi build
+# (`cargo build --features mpi`, target/debug/cito; target/release is left alone), then
 # cmp's, for the weighted sampler (bootstrap with the default threshold, guided with
 # resampling at every step) and for free and closed-loop runs, every `mpirun -n R`
 # file with the same binary's run in one process. Checks the refusals under mpirun
@@ -33,8 +33,11 @@ if ! command -v mpirun >/dev/null || ! command -v mpicc >/dev/null ||
 fi
 say "$(mpirun --version | head -1)"
 cargo clippy -p cito-cli --features mpi --all-targets -- -D warnings
-cargo build --release --features mpi
-CITO=$REPO/target/release/cito
+# The dev profile without debug info: the release build of cito-cli alone takes ~17 min
+# here, and its dependencies rebuild too (other features than the tests' build). The
+# comparison is between runs of this one binary, so the profile does not matter to it.
+CARGO_PROFILE_DEV_DEBUG=0 cargo build --features mpi
+CITO=$REPO/target/debug/cito
 # Open MPI refuses root without these; --oversubscribe lets 3 and 4 ranks share 2 cores.
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 MPIRUN=(mpirun --oversubscribe)
