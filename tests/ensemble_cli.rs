@@ -107,6 +107,100 @@ fn recorded_paths_do_not_depend_on_the_block_size() {
     }
 }
 
+/// A weighted run's paths file: `(step, path) → (ancestor, log_w)` of every particle.
+fn ancestry(
+    dir: &std::path::Path,
+    name: &str,
+    n: usize,
+    threshold: &str,
+    every: &str,
+) -> std::collections::BTreeMap<(u64, u64), (u64, Option<f64>)> {
+    let out = dir.join(format!("{name}.parquet"));
+    let paths = dir.join(format!("{name}-paths.parquet"));
+    let o = run(&[
+        scenario_path("paper-quadratic-target.toml")
+            .to_str()
+            .unwrap(),
+        "--sampler",
+        "weighted",
+        "--paths",
+        &n.to_string(),
+        "--steps",
+        "12",
+        "--seed",
+        "5",
+        "--block",
+        "64",
+        "--resample-threshold",
+        threshold,
+        "--out",
+        out.to_str().unwrap(),
+        "--paths-out",
+        paths.to_str().unwrap(),
+        "--paths-keep",
+        &n.to_string(),
+        "--paths-every",
+        every,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let t = cito::io::ReadTable::open(&paths).unwrap();
+    let (path, step) = (t.u64_column("path").unwrap(), t.u64_column("step").unwrap());
+    let anc = t.u64_column("ancestor").unwrap();
+    let log_w = t.opt_f64_column("log_w").unwrap();
+    (0..path.len())
+        .map(|r| ((step[r], path[r]), (anc[r], log_w[r])))
+        .collect()
+}
+
+/// The `ancestor` column of a weighted run (N = 500 in blocks of 64, resampling at
+/// every step, systematic): at step 0 every particle is its own ancestor; at each later
+/// step the ancestors do not decrease along the slots, and particle i of the step
+/// before has ⌊N w̄ᵢ⌋ or ⌈N w̄ᵢ⌉ children (w̄ from that step's `log_w`), the systematic
+/// scheme's property; recorded every 3rd step, the ancestors are the composition of
+/// the three one-step ancestries of the same run; with no resampling every particle is
+/// its own ancestor. Failure modes: ancestors of the wrong step (off by one
+/// resampling), not composed over unrecorded steps, or block-local indices.
+#[test]
+fn weighted_paths_record_each_particles_ancestor() {
+    let dir = tempfile::tempdir().unwrap();
+    let n = 500u64;
+    let one = ancestry(dir.path(), "every1", n as usize, "1", "1");
+    for j in 0..n {
+        assert_eq!(one[&(0, j)].0, j, "step 0, slot {j}");
+    }
+    for k in 1..=12u64 {
+        let anc: Vec<u64> = (0..n).map(|j| one[&(k, j)].0).collect();
+        assert!(anc.windows(2).all(|w| w[0] <= w[1]), "step {k}: {anc:?}");
+        let lw: Vec<f64> = (0..n)
+            .map(|i| one[&(k - 1, i)].1.unwrap_or(f64::NEG_INFINITY))
+            .collect();
+        let max = lw.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let w: Vec<f64> = lw.iter().map(|l| (l - max).exp()).collect();
+        let total: f64 = w.iter().sum();
+        for i in 0..n {
+            let children = anc.iter().filter(|&&a| a == i).count() as f64;
+            let expected = n as f64 * w[i as usize] / total;
+            assert!(
+                (children - expected).abs() < 1.0 + 1e-9,
+                "step {k}, particle {i}: {children} children, N w = {expected}"
+            );
+        }
+    }
+    let third = ancestry(dir.path(), "every3", n as usize, "1", "3");
+    for k in [3u64, 6, 9, 12] {
+        for j in 0..n {
+            let composed = (k - 2..=k).rev().fold(j, |slot, s| one[&(s, slot)].0);
+            assert_eq!(third[&(k, j)].0, composed, "step {k}, slot {j}");
+        }
+    }
+    assert!(
+        !third.contains_key(&(4, 0)),
+        "--paths-every 3 recorded step 4"
+    );
+    let never = ancestry(dir.path(), "never", n as usize, "0", "1");
+    assert!(never.iter().all(|(&(_, j), &(a, _))| a == j));
+}
+
 #[test]
 fn statistics_schema_and_metadata() {
     let dir = tempfile::tempdir().unwrap();

@@ -150,6 +150,10 @@ fn data() -> Data {
         "200",
         "--out",
         &d.s("w.parquet"),
+        "--paths-out",
+        &d.s("wpaths.parquet"),
+        "--paths-keep",
+        "300",
         "--quiet",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -299,6 +303,10 @@ fn every_figure_is_a_valid_image_of_the_requested_size() {
     let d = data();
     let cases: Vec<(Vec<String>, &str)> = vec![
         (vec!["paths".into(), d.s("paths.parquet")], "paths"),
+        (
+            vec!["paths".into(), d.s("wpaths.parquet"), "--lineages".into()],
+            "lineages",
+        ),
         (
             vec![
                 "paths".into(),
@@ -499,6 +507,13 @@ fn bad_inputs_are_named() {
         ],
         &out,
         &["cl.parquet", "`ensemble` file"],
+    );
+
+    // Lineages need a weighted run's ancestors.
+    fails(
+        &["paths", &d.s("paths.parquet"), "--lineages", "--out", o],
+        &out,
+        &["paths.parquet", "--lineages", "`ancestor` column"],
     );
 
     // Missing columns, each named.

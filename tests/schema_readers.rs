@@ -213,7 +213,7 @@ fn what_cito_writes_follows_the_schema() {
         follows(
             &p("p.parquet"),
             TableKind::Paths,
-            &schema::paths::columns(&states, &controls),
+            &schema::paths::columns(&states, &controls, sampler == "weighted"),
         );
     }
     let o = cito(&["moments", sc, "--steps", "10", "--out", &s("m.parquet")]);

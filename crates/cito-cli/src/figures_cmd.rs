@@ -259,6 +259,7 @@ pub(crate) fn run(args: &FiguresArgs) -> Result<ExitCode> {
                 Some(&moments_in),
                 false,
                 KEEP as usize,
+                false,
                 &View {
                     title: Some(title),
                     ..View::default()
@@ -273,6 +274,7 @@ pub(crate) fn run(args: &FiguresArgs) -> Result<ExitCode> {
                 Some(&moments_in),
                 true,
                 KEEP as usize,
+                false,
                 &View {
                     title: Some(title),
                     ..View::default()

@@ -450,13 +450,17 @@ pub(crate) fn stats_table_of(
 }
 
 /// The paths table: the columns of `cito_io::schema::paths`, `path, step, t, x_<a>…,
-/// u_<u>…, log_w` (also `cito figures --keep-data`).
+/// u_<u>…, log_w` and a weighted run's `ancestor` (also `cito figures --keep-data`).
 pub(crate) fn paths_table(scenario: &Scenario, rec: &PathRecord) -> Table {
     use cito_io::ColumnData as D;
     use cito_io::schema::paths::{self, Col};
     let spec = &scenario.spec;
     let nulls = || vec![None; rec.len()];
-    let columns = paths::columns(&spec.state_names, &spec.control_names);
+    let columns = paths::columns(
+        &spec.state_names,
+        &spec.control_names,
+        rec.ancestor.is_some(),
+    );
     cito_io::schema::build(&columns, |col| match *col {
         Col::Path => D::u64s(rec.path.iter().copied()),
         Col::Step => D::u64s(rec.step.iter().copied()),
@@ -464,6 +468,7 @@ pub(crate) fn paths_table(scenario: &Scenario, rec: &PathRecord) -> Table {
         Col::State(c) => D::F64(rec.x[c].clone()),
         Col::Control(c) => D::F64(rec.u.as_ref().map_or_else(nulls, |u| u[c].clone())),
         Col::LogW => D::F64(rec.log_w.clone().unwrap_or_else(nulls)),
+        Col::Ancestor => D::u64s(rec.ancestor.iter().flatten().copied()),
     })
     .expect("the paths table follows its schema")
 }

@@ -43,7 +43,7 @@ fn run_block<M: Model, S: Sampler<M>, C: Collector>(
         let mut acc = collector.empty(k);
         collector.observe(&mut acc, k, &report);
         if let Some(r) = &mut record {
-            r.push(k, spec.time(k), &report, steps);
+            r.push(k, spec.time(k), &report, steps, None);
         }
         accs.push(acc);
     }

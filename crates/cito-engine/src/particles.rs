@@ -21,7 +21,7 @@
 //! and then multinomial draws on the residual weights with the same per-block streams.
 //! Every slot keeps its own noise stream, whatever state it receives.
 
-use crate::paths::PathRecord;
+use crate::paths::{Origins, PathRecord};
 use crate::{
     Collector, EngineError, Progress, RunConfig, RunOutput, StepStats, StepSummary, block_ranges,
     moments_of,
@@ -80,10 +80,11 @@ fn record_paths<M: Model, S: Sampler<M>>(
     k: usize,
     t: f64,
     last: usize,
+    origins: Option<&Origins>,
 ) {
     for (r, b) in records.iter_mut().zip(blocks) {
         if let Some(r) = r {
-            r.push(k, t, &sampler.report(b, k), last);
+            r.push(k, t, &sampler.report(b, k), last, origins.map(Origins::get));
         }
     }
 }
@@ -163,7 +164,9 @@ pub(crate) fn run<M: Model, S: Sampler<M>, C: Collector>(
         Some(0.0),
     ));
     collected.push(c0);
-    record_paths(sampler, &mut records, &blocks, 0, spec.time(0), steps);
+    record_paths(sampler, &mut records, &blocks, 0, spec.time(0), steps, None);
+    // The ancestry of the recorded particles, kept only while paths are recorded.
+    let mut origins = (cfg.keep_paths > 0).then(|| Origins::new(n_total));
     let mut log_z = 0.0;
     // What the previous step left for the blocks, done in the same parallel pass as
     // the next step (the particles were recorded before it, as if in a pass of its
@@ -187,9 +190,26 @@ pub(crate) fn run<M: Model, S: Sampler<M>, C: Collector>(
         let t = spec.time(k + 1);
         summaries.push(summary);
         collected.push(c);
-        record_paths(sampler, &mut records, &blocks, k + 1, t, steps);
+        record_paths(
+            sampler,
+            &mut records,
+            &blocks,
+            k + 1,
+            t,
+            steps,
+            origins.as_ref(),
+        );
+        if let Some(o) = origins
+            .as_mut()
+            .filter(|_| PathRecord::records(cfg.every, k + 1, steps))
+        {
+            o.restart();
+        }
         pending = if resample {
             resample_global(sampler, &mut blocks, cfg, k + 1, &ranges, &mut ws, m);
+            if let Some(o) = &mut origins {
+                o.resampled(&ws.ancestors);
+            }
             Pending::Install
         } else {
             // Normalise (Σ w = 1): ratios are unchanged, the log-weights stay bounded.

@@ -3,8 +3,8 @@
 use crate::RunConfig;
 use cito_samplers::{BlockRange, BlockReport};
 
-/// Rows `(path, step, t, x…, u…, log_w)`, sorted by path then step. A failed path's
-/// values are `None`.
+/// Rows `(path, step, t, x…, u…, log_w, ancestor)`, sorted by path then step. A failed
+/// path's values are `None`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PathRecord {
     m: usize,
@@ -21,6 +21,10 @@ pub struct PathRecord {
     pub u: Option<Vec<Vec<Option<f64>>>>,
     /// Log-weights (weighted).
     pub log_w: Option<Vec<Option<f64>>>,
+    /// Weighted runs: the particle (path index) at the previous recorded step that
+    /// this row's particle descends from, through the resamplings in between; at the
+    /// first recorded step, the particle itself.
+    pub ancestor: Option<Vec<u64>>,
     keep: u64,
     every: usize,
     first_path: u64,
@@ -38,6 +42,7 @@ impl PathRecord {
             x: vec![Vec::new(); m],
             u: p.map(|p| vec![Vec::new(); p]),
             log_w: weighted.then(Vec::new),
+            ancestor: weighted.then(Vec::new),
             keep: 0,
             every: 1,
             first_path: 0,
@@ -80,9 +85,23 @@ impl PathRecord {
         self.path.is_empty()
     }
 
-    /// Records step `k` of a block from its report.
-    pub(crate) fn push(&mut self, k: usize, t: f64, r: &BlockReport<'_>, last: usize) {
-        if !k.is_multiple_of(self.every) && k != last {
+    /// Whether step `k` is recorded (every `every`-th step and the last, `last`).
+    pub(crate) fn records(every: usize, k: usize, last: usize) -> bool {
+        k.is_multiple_of(every) || k == last
+    }
+
+    /// Records step `k` of a block from its report; `origin` (weighted runs: global,
+    /// one entry per particle) holds each particle's ancestor at the previous recorded
+    /// step.
+    pub(crate) fn push(
+        &mut self,
+        k: usize,
+        t: f64,
+        r: &BlockReport<'_>,
+        last: usize,
+        origin: Option<&[u32]>,
+    ) {
+        if !Self::records(self.every, k, last) {
             return;
         }
         let n = r.n();
@@ -106,6 +125,10 @@ impl PathRecord {
             if let Some(w) = &mut self.log_w {
                 w.push(log_w.map(|w| w[i]).filter(|w| w.is_finite()));
             }
+            if let Some(a) = &mut self.ancestor {
+                let path = self.first_path + i as u64;
+                a.push(origin.map_or(path, |o| o[path as usize] as u64));
+            }
         }
     }
 
@@ -123,6 +146,9 @@ impl PathRecord {
             }
         }
         if let (Some(a), Some(b)) = (&mut self.log_w, other.log_w) {
+            a.extend(b);
+        }
+        if let (Some(a), Some(b)) = (&mut self.ancestor, other.ancestor) {
             a.extend(b);
         }
         self.sort();
@@ -151,5 +177,58 @@ impl PathRecord {
         if let Some(w) = &mut self.log_w {
             permute(w, &order);
         }
+        if let Some(a) = &mut self.ancestor {
+            permute(a, &order);
+        }
+    }
+}
+
+/// The ancestry of a particle system's recorded paths: for each particle (slot), the
+/// slot at the previous recorded step that its particle descends from.
+pub(crate) struct Origins {
+    now: Vec<u32>,
+    spare: Vec<u32>,
+}
+
+impl Origins {
+    /// `n` particles, each its own origin.
+    pub(crate) fn new(n: usize) -> Self {
+        Origins {
+            now: (0..n as u32).collect(),
+            spare: vec![0; n],
+        }
+    }
+
+    /// Each slot's origin.
+    pub(crate) fn get(&self) -> &[u32] {
+        &self.now
+    }
+
+    /// After a recorded step: every particle is its own origin.
+    pub(crate) fn restart(&mut self) {
+        use rayon::prelude::*;
+        self.now
+            .par_chunks_mut(1 << 16)
+            .enumerate()
+            .for_each(|(c, o)| {
+                for (i, o) in o.iter_mut().enumerate() {
+                    *o = ((c << 16) + i) as u32;
+                }
+            });
+    }
+
+    /// After a resampling in which slot `j` took the particle of slot `ancestors[j]`.
+    pub(crate) fn resampled(&mut self, ancestors: &[u32]) {
+        use rayon::prelude::*;
+        let now = &self.now;
+        self.spare
+            .par_chunks_mut(1 << 16)
+            .zip(ancestors.par_chunks(1 << 16))
+            .for_each(|(o, a)| {
+                for (o, &a) in o.iter_mut().zip(a) {
+                    *o = now[a as usize];
+                }
+            });
+        std::mem::swap(&mut self.now, &mut self.spare);
     }
 }

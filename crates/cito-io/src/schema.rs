@@ -1040,7 +1040,7 @@ pub mod partial {
 /// `cito run --paths-out` (and `cito figures --keep-data`): kept paths in long
 /// format, one row per path and kept step.
 ///
-/// `path, step, t, x_<a>…, u_<u>…, log_w`
+/// `path, step, t, x_<a>…, u_<u>…, log_w` and, in a weighted run's file, `ancestor`
 pub mod paths {
     use super::{ColumnSpec, vector};
 
@@ -1056,6 +1056,10 @@ pub mod paths {
     pub const CONTROL_PREFIX: &str = "u_";
     /// The log weight (weighted runs).
     pub const LOG_W: &str = "log_w";
+    /// Weighted runs only (UInt64): the path index, at the previous recorded step, of
+    /// the particle this row's particle descends from (through the resamplings in
+    /// between); at the first recorded step, the row's own path index.
+    pub const ANCESTOR: &str = "ancestor";
     /// Paths kept (`--keep`).
     pub const KEEP: &str = "cito.keep";
     /// Every how many steps a row is kept (`--every`).
@@ -1115,10 +1119,13 @@ pub mod paths {
         Control(usize),
         /// `log_w` (null but for weighted paths).
         LogW,
+        /// `ancestor` (weighted paths only).
+        Ancestor,
     }
 
-    /// The columns, in order.
-    pub fn columns(states: &[String], controls: &[String]) -> Vec<ColumnSpec<Col>> {
+    /// The columns, in order; `ancestry`: the file of a particle system (a weighted
+    /// run), whose rows carry their ancestors.
+    pub fn columns(states: &[String], controls: &[String], ancestry: bool) -> Vec<ColumnSpec<Col>> {
         let mut c = vec![
             ColumnSpec::u64(PATH, Col::Path),
             ColumnSpec::u64(STEP, Col::Step),
@@ -1127,6 +1134,9 @@ pub mod paths {
         vector(&mut c, STATE_PREFIX, states, true, Col::State);
         vector(&mut c, CONTROL_PREFIX, controls, true, Col::Control);
         c.push(ColumnSpec::opt_f64(LOG_W, Col::LogW));
+        if ancestry {
+            c.push(ColumnSpec::u64(ANCESTOR, Col::Ancestor));
+        }
         c
     }
 }

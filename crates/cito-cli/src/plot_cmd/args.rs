@@ -92,6 +92,11 @@ pub(crate) struct PathsArgs {
     /// Draw at most this many paths (the lowest path indices).
     #[arg(long, default_value_t = 20)]
     pub(super) max_paths: usize,
+    /// Weighted runs: draw the lineages of the particles at the last step, traced back
+    /// through the `ancestor` column, instead of the slots' rows (a slot's rows are
+    /// not one path once the particles are resampled).
+    #[arg(long)]
+    pub(super) lineages: bool,
     /// Draw the difference-equation mean over the paths (a `cito moments` file).
     #[arg(long)]
     pub(super) reference: Option<PathBuf>,

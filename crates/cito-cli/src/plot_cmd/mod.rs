@@ -78,6 +78,7 @@ pub(crate) fn run(cmd: &PlotCommand) -> Result<ExitCode> {
                 reference.as_ref().map(Input::new).as_ref(),
                 a.control,
                 a.max_paths,
+                a.lineages,
                 &a.output.view(),
             )?;
             draw(&fig, &canvas, &a.output.out)?;
