@@ -111,6 +111,9 @@ struct ZRatios {
     replicates: u64,
     paths: u64,
     drop_density_ratio: bool,
+    /// The defensive mixture weight, and whether its draws get the mixture density.
+    defensive: f64,
+    mixture_density: bool,
 }
 impl ModelVisitor for ZRatios {
     /// `Ẑ_K / Z_K` of each replicate (seeds 1..=R).
@@ -122,6 +125,10 @@ impl ModelVisitor for ZRatios {
         let mut sampler = Guided::new(model).unwrap();
         if self.drop_density_ratio {
             sampler = sampler.without_density_ratio();
+        }
+        sampler = sampler.with_defensive(self.defensive).unwrap();
+        if !self.mixture_density {
+            sampler = sampler.without_mixture_density();
         }
         (1..=self.replicates)
             .map(|seed| {
@@ -154,6 +161,8 @@ fn guided_z_hat_is_unbiased_and_dropping_the_density_ratio_is_rejected() {
             replicates: 400,
             paths: 64,
             drop_density_ratio,
+            defensive: 0.0,
+            mixture_density: true,
         })
     };
     let z = unbiasedness_z(&run(false));
@@ -166,14 +175,42 @@ fn guided_z_hat_is_unbiased_and_dropping_the_density_ratio_is_rejected() {
     );
 }
 
+/// The defensive mixture (β = 0.3) keeps `E[Ẑ_K] = Z_K`: the same case as above
+/// (`linear-target`, K = 30, R = 400 replicates of N = 64, seeds 1..=400, α = 0.001,
+/// |z| < 3.29). Twin: the mixture's draws weighted by the Gaussian's `p/g` alone
+/// (`Guided::without_mixture_density`, as if every particle had moved by the
+/// Gaussian) are rejected.
+#[test]
+fn the_defensive_mixture_keeps_z_hat_unbiased() {
+    let s: Scenario = load("linear-target.toml", Some(30));
+    let run = |mixture_density| {
+        s.visit(ZRatios {
+            replicates: 400,
+            paths: 64,
+            drop_density_ratio: false,
+            defensive: 0.3,
+            mixture_density,
+        })
+    };
+    let z = unbiasedness_z(&run(true));
+    let z_wrong = unbiasedness_z(&run(false));
+    eprintln!("defensive β = 0.3: z = {z:.3}; weighted as pure guided: z = {z_wrong:.3}");
+    assert!(z.abs() < 3.29, "defensive: z = {z:.3} for E[Ẑ/Z] = 1");
+    assert!(
+        z_wrong.abs() > 3.29,
+        "twin: the mixture weighted as pure guided, z = {z_wrong:.3} should reject"
+    );
+}
+
 /// `cito run --proposal guided` writes the proposal and the fallback count into the
-/// metadata (and a bootstrap run writes neither); a model without a potential is a
-/// clear error (exit 2) naming the proposal.
+/// metadata (and a bootstrap run writes neither), `--defensive β` its weight (only
+/// when β > 0); a model without a potential, `--defensive` without the guided
+/// proposal and β outside [0, 1) are clear errors (exit 2, no file).
 #[test]
 fn the_guided_proposal_is_recorded_and_needs_a_potential() {
     let dir = tempfile::tempdir().unwrap();
     let out = |name: &str| dir.path().join(name).to_string_lossy().into_owned();
-    let run = |scenario: &str, proposal: &str, file: &str| {
+    let run_with = |scenario: &str, proposal: &str, file: &str, defensive: &str| {
         cito(&[
             "run",
             &scenario_path(scenario).to_string_lossy(),
@@ -181,6 +218,8 @@ fn the_guided_proposal_is_recorded_and_needs_a_potential() {
             "weighted",
             "--proposal",
             proposal,
+            "--defensive",
+            defensive,
             "--paths",
             "500",
             "--steps",
@@ -192,11 +231,29 @@ fn the_guided_proposal_is_recorded_and_needs_a_potential() {
             "--quiet",
         ])
     };
+    let run = |scenario: &str, proposal: &str, file: &str| run_with(scenario, proposal, file, "0");
     let o = run("linear-target.toml", "guided", "g.parquet");
     assert!(o.status.success(), "{}", stderr(&o));
     let t = cito::io::ReadTable::open(std::path::Path::new(&out("g.parquet"))).unwrap();
     assert_eq!(t.meta("cito.proposal"), Some("guided"));
     assert_eq!(t.meta("cito.proposal_fallbacks"), Some("0"));
+    assert_eq!(t.meta("cito.proposal_defensive"), None);
+    let o = run_with("linear-target.toml", "guided", "d.parquet", "0.25");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let t = cito::io::ReadTable::open(std::path::Path::new(&out("d.parquet"))).unwrap();
+    assert_eq!(t.meta("cito.proposal_defensive"), Some("0.25"));
+    for (proposal, beta, needle) in [
+        ("bootstrap", "0.25", "option of the guided proposal"),
+        ("guided", "1", "below 1"),
+        ("guided", "-0.1", "at least 0"),
+        ("guided", "NaN", "at least 0"),
+    ] {
+        let o = run_with("linear-target.toml", proposal, "bad-d.parquet", beta);
+        assert_eq!(o.status.code(), Some(2), "{beta}: {}", stderr(&o));
+        assert!(stderr(&o).contains(needle), "{beta}: {}", stderr(&o));
+        assert!(stderr(&o).contains("--defensive"), "{beta}: {}", stderr(&o));
+        assert!(!dir.path().join("bad-d.parquet").exists());
+    }
     let o = run("linear-target.toml", "bootstrap", "b.parquet");
     assert!(o.status.success(), "{}", stderr(&o));
     let t = cito::io::ReadTable::open(std::path::Path::new(&out("b.parquet"))).unwrap();
@@ -218,8 +275,9 @@ fn the_guided_proposal_is_recorded_and_needs_a_potential() {
 
 /// `cito validate SCENARIO --sampler weighted --proposal guided` runs the guided
 /// replicates against the exact equations: on `linear-target` (α = 0.01, N = 1000,
-/// R = 20, K = 15, seed 1) it passes and names the case `…/weighted/guided`. Twin:
-/// the same with the Monte Carlo drift's `A` scaled by 1.5 fails (exit 1).
+/// R = 20, K = 15, seed 1) it passes and names the case `…/weighted/guided`, also with
+/// the defensive mixture `--defensive 0.3`. Twins: the same with the Monte Carlo
+/// drift's `A` scaled by 1.5 fails (exit 1), with and without the mixture.
 #[test]
 fn validate_takes_the_proposal() {
     let sc = scenario_path("linear-target.toml");
@@ -245,12 +303,17 @@ fn validate_takes_the_proposal() {
     let out = String::from_utf8_lossy(&o.stdout).into_owned();
     assert_eq!(o.status.code(), Some(0), "{out}{}", stderr(&o));
     assert!(out.contains("linear-target/weighted/guided"), "{out}");
-    let o = run(&["--perturb", "drift=1.5"]);
+    let o = run(&["--defensive", "0.3"]);
     let out = String::from_utf8_lossy(&o.stdout).into_owned();
-    assert_eq!(
-        o.status.code(),
-        Some(1),
-        "twin must fail:\n{out}{}",
-        stderr(&o)
-    );
+    assert_eq!(o.status.code(), Some(0), "defensive: {out}{}", stderr(&o));
+    for extra in [&[][..], &["--defensive", "0.3"][..]] {
+        let o = run(&[&["--perturb", "drift=1.5"], extra].concat());
+        let out = String::from_utf8_lossy(&o.stdout).into_owned();
+        assert_eq!(
+            o.status.code(),
+            Some(1),
+            "twin {extra:?} must fail:\n{out}{}",
+            stderr(&o)
+        );
+    }
 }

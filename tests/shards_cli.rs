@@ -251,6 +251,13 @@ fn an_mpi_launch_of_the_build_without_mpi_is_refused() {
         // The mpi build would start MPI on these made-up variables.
         return;
     }
+    let launched = |args: &[String], var: &str, n: &str| {
+        Command::new(env!("CARGO_BIN_EXE_cito"))
+            .args(args)
+            .env(var, n)
+            .output()
+            .unwrap()
+    };
     let dir = tempfile::tempdir().unwrap();
     let plain = dir.path().join("plain.parquet");
     ok(cito_owned(&run_args("weighted", "300", &plain, &[])));
@@ -260,11 +267,7 @@ fn an_mpi_launch_of_the_build_without_mpi_is_refused() {
             run_args("weighted", "300", &out, &[]),
             expect_args(&out, &[]),
         ] {
-            let o = Command::new(env!("CARGO_BIN_EXE_cito"))
-                .args(&args)
-                .env(var, n)
-                .output()
-                .unwrap();
+            let o = launched(&args, var, n);
             assert_eq!(
                 o.status.code(),
                 Some(2),
@@ -277,12 +280,11 @@ fn an_mpi_launch_of_the_build_without_mpi_is_refused() {
             assert!(!out.exists());
         }
     }
-    let o = Command::new(env!("CARGO_BIN_EXE_cito"))
-        .args(run_args("weighted", "300", &out, &[]))
-        .env("OMPI_COMM_WORLD_SIZE", "1")
-        .output()
-        .unwrap();
-    ok(o);
+    ok(launched(
+        &run_args("weighted", "300", &out, &[]),
+        "OMPI_COMM_WORLD_SIZE",
+        "1",
+    ));
     assert!(std::fs::read(&out).unwrap() == std::fs::read(&plain).unwrap());
 }
 

@@ -32,6 +32,15 @@ pub(crate) struct SamplerFlags {
     /// weights).
     #[arg(long, default_value = "bootstrap")]
     pub(crate) proposal: cito_engine::Proposal,
+    /// Weighted, guided proposal: the defensive mixture's weight β of the bootstrap
+    /// move, 0 ≤ β < 1 (bounds p/q by 1/β; 0 is the pure guided proposal).
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        value_name = "BETA",
+        allow_negative_numbers = true
+    )]
+    pub(crate) defensive: f64,
     /// Closed-loop: draw x₀ ~ N(x̂₀, P₀) instead of starting every path at x̂₀.
     #[arg(long)]
     pub(crate) closed_loop_drawn: bool,

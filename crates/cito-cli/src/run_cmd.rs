@@ -171,6 +171,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
         resample_threshold: args.options.resample_threshold,
         resampler: args.options.resampler,
         proposal: args.options.proposal,
+        defensive: args.options.defensive,
         strict: args.strict,
         closed_loop_drawn: args.options.closed_loop_drawn,
         closed_loop_covariance: args.options.covariance,

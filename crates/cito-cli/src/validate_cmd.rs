@@ -102,6 +102,7 @@ fn prepare(args: &ValidateArgs) -> Result<Plan> {
         spec.resample_threshold = args.options.resample_threshold;
         spec.resampler = args.options.resampler;
         spec.proposal = args.options.proposal;
+        spec.defensive = args.options.defensive;
     };
     let mut alpha = args.alpha;
     let (cases, suite) = if let Some(path) = &args.suite {
@@ -143,6 +144,10 @@ fn prepare(args: &ValidateArgs) -> Result<Plan> {
             spec.closed_loop_covariance = args.options.covariance;
             engine_defaults(&mut spec);
             spec.proposal = c.proposal.unwrap_or(args.options.proposal);
+            // --defensive applies to a suite's guided cases only.
+            if spec.proposal != cito_engine::Proposal::Guided {
+                spec.defensive = 0.0;
+            }
             cases.push(Prepared { scenario, spec });
         }
         (cases, Some(suite))

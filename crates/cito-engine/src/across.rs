@@ -8,9 +8,9 @@
 //!   pieces, and each merges them in the fixed order of [`crate::merge_order`] — what
 //!   `cito merge` does with partial files.
 
+use crate::collect::moments::{decode_stats, encode_stats};
 use crate::merge_order::{Piece, PieceKind};
-use crate::particles_ranks::{decode_stats, encode_stats};
-use crate::ranks::Ranks;
+use crate::ranks::{Ranks, gather_or_stop};
 use crate::registry::{SamplerJob, dispatch};
 use crate::shard::shard_of;
 use crate::{
@@ -69,19 +69,7 @@ pub fn run_sampler_across<M: Model, S: Sampler<M>>(
         count: ranks.size() as u64,
     };
     let local = shard_of(model, sampler, cfg, shard, &(), progress);
-    let mut mine = Vec::new();
-    match &local {
-        Err(_) => mine.push(1.0),
-        Ok(part) => {
-            mine.push(0.0);
-            encode_pieces(&part.pieces, &mut mine);
-        }
-    }
-    let all = ranks.all_gather(&mine);
-    let part = local?;
-    if let Some(rank) = all.iter().position(|v| v.first() != Some(&0.0)) {
-        return Err(EngineError::Rank { rank });
-    }
+    let (part, all) = gather_or_stop(ranks, local, |part, out| encode_pieces(&part.pieces, out))?;
     let steps = part.times.len();
     let mut pieces = Vec::new();
     for (rank, values) in all.iter().enumerate() {

@@ -86,6 +86,9 @@ pub struct RunConfig {
     pub resampler: Resampler,
     /// Particle samplers: the proposal (bootstrap or guided).
     pub proposal: Proposal,
+    /// The guided proposal: the defensive mixture's weight `β` of the bootstrap move,
+    /// `0 ≤ β < 1` (0: the pure guided proposal; see `cito_samplers::weighted::guided`).
+    pub defensive: f64,
     /// Stop at the first failed path instead of counting and dropping it.
     pub strict: bool,
     /// Closed-loop: draw `x₀ ~ N(x̂₀, P₀)` instead of starting at `x̂₀`.
@@ -117,6 +120,7 @@ impl RunConfig {
             resample_threshold: 0.5,
             resampler: Resampler::Systematic,
             proposal: Proposal::Bootstrap,
+            defensive: 0.0,
             strict: false,
             closed_loop_drawn: false,
             closed_loop_covariance: Covariance::PerPath,

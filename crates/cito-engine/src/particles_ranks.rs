@@ -18,10 +18,11 @@
 //! (`all_to_all`), which copy it into their blocks' spare buffers. Copies move bits
 //! unchanged, so the new states are the one-process run's.
 
+use crate::collect::moments::{decode_stats, encode_stats};
 use crate::particles::{
     Pending, first_slots, merge_in_order, particles, step_all, step_summary, weights,
 };
-use crate::ranks::Ranks;
+use crate::ranks::{Ranks, gather_or_stop};
 use crate::{
     Collector, EngineError, Moments, Progress, RunConfig, RunOutput, Shard, StepStats, StepSummary,
     block_ranges, moments_of,
@@ -29,8 +30,8 @@ use crate::{
 use cito_model::Model;
 use cito_paths::{DOMAIN_RESAMPLE, scalar_stream};
 use cito_samplers::{BlockReport, SampleError, Sampler};
+use cito_stats::Resampler;
 use cito_stats::resample::{chunk_offsets, uniform01};
-use cito_stats::{RawMoments, Resampler, StatsLevel, WeightedMoments};
 use rayon::prelude::*;
 use std::ops::Range;
 
@@ -68,76 +69,6 @@ impl Owners {
     }
 }
 
-/// A step's statistics as numbers (bits kept: counts travel as `f64::from_bits`).
-pub(crate) fn encode_stats(s: &StepStats, out: &mut Vec<f64>) {
-    for x in std::iter::once(&s.x).chain(&s.u) {
-        let raw = x.to_raw();
-        out.extend([
-            raw.m as f64,
-            raw.log_shift,
-            raw.sum_w,
-            raw.sum_w2,
-            f64::from_bits(raw.count),
-        ]);
-        out.extend(raw.pivot);
-        out.extend(raw.mean);
-        out.extend(raw.com);
-    }
-    out.extend([
-        f64::from_bits(s.n_failed),
-        f64::from_bits(s.n_fallback),
-        s.log_w_in,
-    ]);
-}
-
-/// Reads one [`encode_stats`] record of the statistics `moments` keeps from the front
-/// of `values`, advancing it.
-pub(crate) fn decode_stats(moments: &Moments, values: &mut &[f64]) -> Result<StepStats, String> {
-    let mut take = |n: usize| -> Result<&[f64], String> {
-        if values.len() < n {
-            return Err(format!(
-                "a statistics record ends early: {} values left, {n} needed",
-                values.len()
-            ));
-        }
-        let (head, rest) = values.split_at(n);
-        *values = rest;
-        Ok(head)
-    };
-    let mut moments_of = |level: StatsLevel| -> Result<WeightedMoments, String> {
-        let head = take(5)?;
-        let m = head[0] as usize;
-        let (log_shift, sum_w, sum_w2, count) = (head[1], head[2], head[3], head[4].to_bits());
-        let pivot = take(m)?.to_vec();
-        let mean = take(m)?.to_vec();
-        let com = take(level.com_len(m))?.to_vec();
-        WeightedMoments::from_raw(RawMoments {
-            m,
-            level,
-            log_shift,
-            sum_w,
-            sum_w2,
-            count,
-            pivot,
-            mean,
-            com,
-        })
-    };
-    let x = moments_of(moments.stats)?;
-    let u = match moments.control {
-        Some(_) => Some(moments_of(moments.control_stats)?),
-        None => None,
-    };
-    let tail = take(3)?;
-    Ok(StepStats {
-        x,
-        u,
-        n_failed: tail[0].to_bits(),
-        n_fallback: tail[1].to_bits(),
-        log_w_in: tail[2],
-    })
-}
-
 /// What every rank knows of every block after a step's `all_gather`.
 struct Gathered {
     /// The blocks' statistics, in block order.
@@ -160,25 +91,13 @@ fn gather_step<M: Model, S: Sampler<M>>(
     ranks: &dyn Ranks,
     k: usize,
 ) -> Result<Gathered, EngineError> {
-    let mut mine = Vec::new();
-    match &local {
-        Err(_) => mine.push(1.0),
-        Ok(stats) => {
-            mine.push(0.0);
-            for (s, b) in stats.iter().zip(blocks) {
-                encode_stats(s, &mut mine);
-                let w = weights(&sampler.report(b, k));
-                mine.extend([w.log_max, w.cumulative.last().copied().unwrap_or(0.0)]);
-            }
+    let (_, all) = gather_or_stop(ranks, local, |stats, out| {
+        for (s, b) in stats.iter().zip(blocks) {
+            encode_stats(s, out);
+            let w = weights(&sampler.report(b, k));
+            out.extend([w.log_max, w.cumulative.last().copied().unwrap_or(0.0)]);
         }
-    }
-    let all = ranks.all_gather(&mine);
-    if let Err(e) = local {
-        return Err(e.into());
-    }
-    if let Some(rank) = all.iter().position(|v| v.first() != Some(&0.0)) {
-        return Err(EngineError::Rank { rank });
-    }
+    })?;
     let n_blocks = owners.starts[owners.starts.len() - 1];
     let mut g = Gathered {
         stats: Vec::with_capacity(n_blocks),

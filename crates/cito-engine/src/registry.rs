@@ -56,8 +56,15 @@ pub(crate) fn dispatch<M: Model, J: SamplerJob<M>>(
     Ok(match cfg.sampler.name {
         "free" => job.with(&Free),
         "weighted" => match cfg.proposal {
+            Proposal::Bootstrap if cfg.defensive != 0.0 => {
+                return Err(EngineError::Config(format!(
+                    "--defensive {}: the defensive mixture is an option of the guided \
+                     proposal (--proposal guided)",
+                    cfg.defensive
+                )));
+            }
             Proposal::Bootstrap => job.with(&Weighted),
-            Proposal::Guided => job.with(&Guided::new(model)?),
+            Proposal::Guided => job.with(&Guided::new(model)?.with_defensive(cfg.defensive)?),
         },
         "closed-loop" => job.with(&ClosedLoop::with_covariance(
             model,
@@ -117,6 +124,10 @@ pub fn options_metadata(cfg: &RunConfig) -> Vec<(String, String)> {
         // Written only when not the default, so bootstrap files keep their bytes.
         if cfg.proposal != Proposal::Bootstrap {
             meta.push(("cito.proposal".into(), cfg.proposal.name().into()));
+        }
+        // Likewise only with a mixture, so pure guided files keep their bytes.
+        if cfg.proposal == Proposal::Guided && cfg.defensive > 0.0 {
+            meta.push(("cito.proposal_defensive".into(), cfg.defensive.to_string()));
         }
         meta
     } else if info.name == closed_loop::INFO.name {

@@ -320,6 +320,8 @@ pub mod meta {
     /// Weighted, guided: how many particle moves of the whole run fell back to the
     /// bootstrap proposal because their update failed.
     pub const PROPOSAL_FALLBACKS: &str = "cito.proposal_fallbacks";
+    /// The guided proposal's defensive mixture weight `β` (written only when `β > 0`).
+    pub const PROPOSAL_DEFENSIVE: &str = "cito.proposal_defensive";
     /// `cito run --stats`: the second moments of the states the run kept, `full`
     /// (every `cov_<a>_<b>`), `diag` (only `cov_<a>_<a>`) or `mean` (no `cov_`
     /// column); see [`super::ensemble::Stats`]. Written only when it is not `full`
@@ -631,6 +633,7 @@ pub mod ensemble {
         super::meta::RESAMPLER,
         super::meta::RESAMPLE_THRESHOLD,
         super::meta::PROPOSAL,
+        super::meta::PROPOSAL_DEFENSIVE,
         super::meta::CLOSED_LOOP_START,
         super::meta::CLOSED_LOOP_COVARIANCE,
         super::meta::STATS,
@@ -1085,6 +1088,7 @@ pub mod paths {
         super::meta::RESAMPLER,
         super::meta::RESAMPLE_THRESHOLD,
         super::meta::PROPOSAL,
+        super::meta::PROPOSAL_DEFENSIVE,
         super::meta::CLOSED_LOOP_START,
         super::meta::CLOSED_LOOP_COVARIANCE,
         super::meta::STATS,

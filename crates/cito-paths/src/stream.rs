@@ -17,6 +17,9 @@ pub const DOMAIN_AUX: u64 = 3;
 /// Domain tag of the free paths of backward expectations (`cito expect`; index =
 /// start point · 2⁴⁰ + path).
 pub const DOMAIN_EXPECT: u64 = 4;
+/// Domain tag of the guided proposal's defensive-mixture uniforms (index = global path
+/// id, i.e. the particle's slot).
+pub const DOMAIN_MIXTURE: u64 = 5;
 
 /// The SplitMix64 increment (the 64-bit golden ratio).
 const GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;

@@ -1,8 +1,8 @@
 //! The stream contract: the draws of path `i` depend only on `(seed, i)`.
 
 use cito_paths::{
-    BlockNormals, DOMAIN_AUX, DOMAIN_INITIAL, DOMAIN_PATHS, DOMAIN_RESAMPLE, PathNormals,
-    box_muller, scalar_stream, stream_state,
+    BlockNormals, DOMAIN_AUX, DOMAIN_EXPECT, DOMAIN_INITIAL, DOMAIN_MIXTURE, DOMAIN_PATHS,
+    DOMAIN_RESAMPLE, PathNormals, box_muller, scalar_stream, stream_state,
 };
 use rand::Rng;
 use std::collections::HashSet;
@@ -140,7 +140,14 @@ const GOLDEN: ([u64; 4], [u64; 3]) = (
 fn streams_are_distinct() {
     let mut seen = HashSet::new();
     for seed in [0u64, 1, 2, u64::MAX] {
-        for domain in [DOMAIN_PATHS, DOMAIN_RESAMPLE, DOMAIN_INITIAL, DOMAIN_AUX] {
+        for domain in [
+            DOMAIN_PATHS,
+            DOMAIN_RESAMPLE,
+            DOMAIN_INITIAL,
+            DOMAIN_AUX,
+            DOMAIN_EXPECT,
+            DOMAIN_MIXTURE,
+        ] {
             for idx in 0..20_000u64 {
                 let s = stream_state(seed, domain, idx);
                 assert_ne!(s, [0; 4]);

@@ -95,6 +95,9 @@ pub enum SampleError {
         "the guided proposal needs a potential to guide by: without one the weighted distribution is the free process (use --proposal bootstrap)"
     )]
     NothingToGuide,
+    /// The defensive mixture weight of the guided proposal is not in `[0, 1)`.
+    #[error("--defensive {0}: the defensive mixture weight must be at least 0 and below 1")]
+    DefensiveWeight(f64),
 }
 
 /// `ln(eᵃ + eᵇ)`, exact for `−∞` arguments.

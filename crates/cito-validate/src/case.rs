@@ -55,6 +55,8 @@ pub struct CaseSpec {
     pub resampler: Resampler,
     /// Weighted: the proposal (the target and so the reference are the same).
     pub proposal: cito_engine::Proposal,
+    /// Weighted, guided: the defensive mixture's weight (the target is the same).
+    pub defensive: f64,
 }
 
 impl CaseSpec {
@@ -82,6 +84,7 @@ impl CaseSpec {
             resample_threshold: d.resample_threshold,
             resampler: d.resampler,
             proposal: d.proposal,
+            defensive: d.defensive,
         }
     }
 
@@ -106,6 +109,7 @@ impl CaseSpec {
             resample_threshold: self.resample_threshold,
             resampler: self.resampler,
             proposal: self.proposal,
+            defensive: self.defensive,
             closed_loop_drawn: self.closed_loop_drawn,
             closed_loop_covariance: self.closed_loop_covariance,
             ..RunConfig::new(self.sampler, self.paths, seed)

@@ -34,7 +34,7 @@
 //! }
 //! ```
 
-mod moments;
+pub(crate) mod moments;
 mod quantiles;
 
 pub use moments::{Moments, StepStats};

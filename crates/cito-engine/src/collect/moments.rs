@@ -7,7 +7,7 @@
 
 use super::Collector;
 use cito_samplers::{BlockReport, log_add_exp};
-use cito_stats::{StatsLevel, WeightedMoments};
+use cito_stats::{RawMoments, StatsLevel, WeightedMoments};
 
 /// The statistics of one step of one block (or of several, merged).
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -106,4 +106,75 @@ impl Collector for Moments {
     fn merge(&self, acc: &mut StepStats, next: StepStats) {
         acc.merge(&next);
     }
+}
+
+/// A step's statistics as numbers, for the collectives of a run across ranks (bits
+/// kept: counts travel as `f64::from_bits`).
+pub(crate) fn encode_stats(s: &StepStats, out: &mut Vec<f64>) {
+    for x in std::iter::once(&s.x).chain(&s.u) {
+        let raw = x.to_raw();
+        out.extend([
+            raw.m as f64,
+            raw.log_shift,
+            raw.sum_w,
+            raw.sum_w2,
+            f64::from_bits(raw.count),
+        ]);
+        out.extend(raw.pivot);
+        out.extend(raw.mean);
+        out.extend(raw.com);
+    }
+    out.extend([
+        f64::from_bits(s.n_failed),
+        f64::from_bits(s.n_fallback),
+        s.log_w_in,
+    ]);
+}
+
+/// Reads one [`encode_stats`] record of the statistics `moments` keeps from the front
+/// of `values`, advancing it.
+pub(crate) fn decode_stats(moments: &Moments, values: &mut &[f64]) -> Result<StepStats, String> {
+    let mut take = |n: usize| -> Result<&[f64], String> {
+        if values.len() < n {
+            return Err(format!(
+                "a statistics record ends early: {} values left, {n} needed",
+                values.len()
+            ));
+        }
+        let (head, rest) = values.split_at(n);
+        *values = rest;
+        Ok(head)
+    };
+    let mut moments_of = |level: StatsLevel| -> Result<WeightedMoments, String> {
+        let head = take(5)?;
+        let m = head[0] as usize;
+        let (log_shift, sum_w, sum_w2, count) = (head[1], head[2], head[3], head[4].to_bits());
+        let pivot = take(m)?.to_vec();
+        let mean = take(m)?.to_vec();
+        let com = take(level.com_len(m))?.to_vec();
+        WeightedMoments::from_raw(RawMoments {
+            m,
+            level,
+            log_shift,
+            sum_w,
+            sum_w2,
+            count,
+            pivot,
+            mean,
+            com,
+        })
+    };
+    let x = moments_of(moments.stats)?;
+    let u = match moments.control {
+        Some(_) => Some(moments_of(moments.control_stats)?),
+        None => None,
+    };
+    let tail = take(3)?;
+    Ok(StepStats {
+        x,
+        u,
+        n_failed: tail[0].to_bits(),
+        n_fallback: tail[1].to_bits(),
+        log_w_in: tail[2],
+    })
 }

@@ -28,6 +28,16 @@
 //!
 //! Both moves use the particle's one `N(0, I)` draw of the step from its stream, so
 //! the bits depend neither on the block size nor on the thread count.
+//!
+//! **Defensive mixture** (`--defensive β`, `0 < β < 1`): the proposal becomes
+//! `q = (1 − β) N(x̂⁺, P⁺) + β p`, so `p/q ≤ 1/β` however poor the Gaussian is (a
+//! bounded weight where one linearisation is far off, as on the double well). Each
+//! particle takes the bootstrap move with probability `β` (one uniform per particle
+//! and step, from the slot's own stream of the domain [`cito_paths::DOMAIN_MIXTURE`]),
+//! the guided move otherwise, and either way gets the increment
+//! `ln p − ln q − V Δt = −ln((1 − β) g/p + β) − V Δt` with `g = N(x'; x̂⁺, P⁺)`
+//! evaluated at the drawn `x'`. `β = 0` is the pure guided proposal, bit for bit
+//! (no uniform is drawn).
 
 use super::WeightedBlock;
 use crate::closed_loop::general::{Scratch, update_at_prediction};
@@ -36,11 +46,17 @@ use crate::kernels::{Dims, Dynamic, Fixed, cholesky_in_place, max_and_dead};
 use crate::{BlockRange, BlockReport, Particles, SampleError, Sampler, SamplerInfo};
 use cito_model::dense::add_lower_times;
 use cito_model::{Drift, Model, Potential};
+use cito_paths::{BlockNormals, DOMAIN_MIXTURE};
 
 /// The weighted sampler with the guided proposal (see the module docs).
 #[derive(Debug, Clone, Copy)]
 pub struct Guided {
     density_ratio: bool,
+    /// The defensive mixture's weight `β` of the bootstrap move (0: none).
+    defensive: f64,
+    /// Weight the mixture's draws by the mixture density (false only in the tests'
+    /// wrong twin).
+    mixture_density: bool,
 }
 
 impl Guided {
@@ -50,7 +66,32 @@ impl Guided {
         model.potential().ok_or(SampleError::NothingToGuide)?;
         Ok(Guided {
             density_ratio: true,
+            defensive: 0.0,
+            mixture_density: true,
         })
+    }
+
+    /// The defensive mixture `(1 − β) N(x̂⁺, P⁺) + β p` (see the module docs);
+    /// `β = 0` is the pure guided proposal. An error unless `0 ≤ β < 1`.
+    pub fn with_defensive(self, beta: f64) -> Result<Self, SampleError> {
+        if !(0.0..1.0).contains(&beta) {
+            return Err(SampleError::DefensiveWeight(beta));
+        }
+        Ok(Guided {
+            defensive: beta,
+            ..self
+        })
+    }
+
+    /// A deliberately wrong sampler, for the twins of the tests only: the defensive
+    /// mixture's draws weighted by `p/g` of the Gaussian alone, as if every particle
+    /// had taken the guided move (biased).
+    #[doc(hidden)]
+    pub fn without_mixture_density(self) -> Self {
+        Guided {
+            mixture_density: false,
+            ..self
+        }
     }
 
     /// A deliberately wrong sampler, for the twins of the tests only: the guided
@@ -60,6 +101,7 @@ impl Guided {
     pub fn without_density_ratio(self) -> Self {
         Guided {
             density_ratio: false,
+            ..self
         }
     }
 }
@@ -73,6 +115,18 @@ pub(super) struct GuidedScratch {
     ratio: Vec<f64>,
     /// Live particles of this step that took the bootstrap move.
     pub(super) fallbacks: u64,
+    /// The defensive mixture: `β`, the slots' uniform streams and this step's words.
+    mixture: Option<Mixture>,
+}
+
+/// The defensive mixture's draws (see the module docs).
+#[derive(Debug, Clone)]
+struct Mixture {
+    beta: f64,
+    /// Weight by the mixture density (see [`Guided::without_mixture_density`]).
+    density: bool,
+    streams: BlockNormals,
+    words: Vec<u64>,
 }
 
 impl<M: Model> Sampler<M> for Guided {
@@ -86,10 +140,22 @@ impl<M: Model> Sampler<M> for Guided {
     fn init(&self, model: &M, range: BlockRange) -> WeightedBlock {
         let mut b = WeightedBlock::init(model, range);
         let n_res = model.potential().map_or(0, |p| p.residual_dim());
+        let mixture = (self.defensive > 0.0).then(|| Mixture {
+            beta: self.defensive,
+            density: self.mixture_density,
+            streams: BlockNormals::in_domain(
+                b.normals.seed(),
+                DOMAIN_MIXTURE,
+                range.first_path,
+                range.n,
+            ),
+            words: vec![0; range.n],
+        });
         b.guided = Some(Box::new(GuidedScratch {
             s: Scratch::new(b.m, n_res, 0),
             ratio: vec![0.0; range.n],
             fallbacks: 0,
+            mixture,
         }));
         b
     }
@@ -138,6 +204,9 @@ fn step<M: Model>(
         *pp = q * dt;
     }
     let log_det_b: f64 = (0..m).map(|c| b.b[c * m + c].ln()).sum();
+    if let Some(mix) = &mut g.mixture {
+        mix.streams.fill_raw(1, &mut mix.words);
+    }
     let at = spec.at(k + 1);
     let moves = Moves {
         at,
@@ -210,7 +279,23 @@ impl Moves<'_> {
                     s.a[..m * m].copy_from_slice(&s.p[..m * m]);
                     cholesky_in_place(&mut s.a[..m * m], m)
                 } {
-                    guided_move(bf, self.log_det_b, mu, i, n, m, s)
+                    match &g.mixture {
+                        None => guided_move(bf, self.log_det_b, mu, i, n, m, s),
+                        Some(mix) => {
+                            let r = if uniform(mix.words[i]) < mix.beta {
+                                bootstrap_move(bf, self.log_det_b, mu, i, n, m, s)
+                            } else {
+                                guided_move(bf, self.log_det_b, mu, i, n, m, s)
+                            };
+                            r.map(|r| {
+                                if mix.density {
+                                    defensive_ratio(r, mix.beta)
+                                } else {
+                                    r
+                                }
+                            })
+                        }
+                    }
                 } else {
                     None
                 };
@@ -263,4 +348,48 @@ fn guided_move(
     }
     let ratio = -0.5 * (zz - ee) - log_det_b + log_det_a;
     (ratio.is_finite() && s.x[..m].iter().all(|v| v.is_finite())).then_some(ratio)
+}
+
+/// The bootstrap branch of the defensive mixture for particle `i`: with `x̂⁺` in
+/// `s.xu` and `chol(P⁺)` in `s.a`, moves to `x' = μ + B ε` (into `s.x`) and returns
+/// `ln p(x'|x) − ln g(x')`, `g = N(x̂⁺, P⁺)`; `None` if not finite.
+fn bootstrap_move(
+    bf: &[f64],
+    log_det_b: f64,
+    mu: &[f64],
+    i: usize,
+    n: usize,
+    m: usize,
+    s: &mut Scratch,
+) -> Option<f64> {
+    for c in 0..m {
+        s.x[c] = mu[c * n + i] + (0..=c).map(|j| bf[c * m + j] * s.eps[j]).sum::<f64>();
+    }
+    // ln p = −½|ε|² − Σ ln B_cc; ln g = −½|y|² − Σ ln chol(P⁺)_cc with
+    // chol(P⁺) y = x' − x̂⁺ (forward substitution, y kept in `s.f`).
+    let (mut yy, mut ee, mut log_det_a) = (0.0, 0.0, 0.0);
+    for r in 0..m {
+        let mut acc = s.x[r] - s.xu[r];
+        for c in 0..r {
+            acc -= s.a[r * m + c] * s.f[c];
+        }
+        let y = acc / s.a[r * m + r];
+        s.f[r] = y;
+        yy += y * y;
+        ee += s.eps[r] * s.eps[r];
+        log_det_a += s.a[r * m + r].ln();
+    }
+    let ratio = -0.5 * (ee - yy) - log_det_b + log_det_a;
+    (ratio.is_finite() && s.x[..m].iter().all(|v| v.is_finite())).then_some(ratio)
+}
+
+/// `ln p − ln q` for the mixture `q = (1 − β) g + β p`, from `r = ln p − ln g`:
+/// `−ln((1 − β) e^{−r} + β)`, at most `−ln β`.
+fn defensive_ratio(r: f64, beta: f64) -> f64 {
+    -crate::log_add_exp((1.0 - beta).ln() - r, beta.ln())
+}
+
+/// A uniform on `[0, 1)` from a 64-bit word (its top 53 bits).
+fn uniform(word: u64) -> f64 {
+    (word >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
 }
