@@ -333,19 +333,9 @@ fn guided_move(
     s.x[..m].copy_from_slice(&s.xu[..m]);
     add_lower_times(&mut s.x, &s.a, 1.0, &s.eps, m, 1);
     // ln q = −½|ε|² − Σ ln chol(P⁺)_cc; ln p = −½|z|² − Σ ln B_cc with B z = x' − μ
-    // (forward substitution, z kept in `s.f`). The −(m/2) ln 2π of both cancel.
-    let (mut zz, mut ee, mut log_det_a) = (0.0, 0.0, 0.0);
-    for r in 0..m {
-        let mut acc = s.x[r] - mu[r * n + i];
-        for c in 0..r {
-            acc -= bf[r * m + c] * s.f[c];
-        }
-        let z = acc / bf[r * m + r];
-        s.f[r] = z;
-        zz += z * z;
-        ee += s.eps[r] * s.eps[r];
-        log_det_a += s.a[r * m + r].ln();
-    }
+    // (z kept in `s.f`). The −(m/2) ln 2π of both cancel.
+    let zz = solve_lower(bf, m, |r| s.x[r] - mu[r * n + i], &mut s.f);
+    let (ee, log_det_a) = (sum_sq(&s.eps[..m]), log_diag(&s.a, m));
     let ratio = -0.5 * (zz - ee) - log_det_b + log_det_a;
     (ratio.is_finite() && s.x[..m].iter().all(|v| v.is_finite())).then_some(ratio)
 }
@@ -366,19 +356,9 @@ fn bootstrap_move(
         s.x[c] = mu[c * n + i] + (0..=c).map(|j| bf[c * m + j] * s.eps[j]).sum::<f64>();
     }
     // ln p = −½|ε|² − Σ ln B_cc; ln g = −½|y|² − Σ ln chol(P⁺)_cc with
-    // chol(P⁺) y = x' − x̂⁺ (forward substitution, y kept in `s.f`).
-    let (mut yy, mut ee, mut log_det_a) = (0.0, 0.0, 0.0);
-    for r in 0..m {
-        let mut acc = s.x[r] - s.xu[r];
-        for c in 0..r {
-            acc -= s.a[r * m + c] * s.f[c];
-        }
-        let y = acc / s.a[r * m + r];
-        s.f[r] = y;
-        yy += y * y;
-        ee += s.eps[r] * s.eps[r];
-        log_det_a += s.a[r * m + r].ln();
-    }
+    // chol(P⁺) y = x' − x̂⁺ (y kept in `s.f`).
+    let yy = solve_lower(&s.a, m, |r| s.x[r] - s.xu[r], &mut s.f);
+    let (ee, log_det_a) = (sum_sq(&s.eps[..m]), log_diag(&s.a, m));
     let ratio = -0.5 * (ee - yy) - log_det_b + log_det_a;
     (ratio.is_finite() && s.x[..m].iter().all(|v| v.is_finite())).then_some(ratio)
 }
@@ -392,4 +372,33 @@ fn defensive_ratio(r: f64, beta: f64) -> f64 {
 /// A uniform on `[0, 1)` from a 64-bit word (its top 53 bits).
 fn uniform(word: u64) -> f64 {
     (word >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
+/// Solves `L z = d` by forward substitution (`L` lower triangular `m × m`, `d_r` given
+/// by `d(r)`) into `z`, returning `|z|²`.
+#[inline(always)]
+fn solve_lower(l: &[f64], m: usize, d: impl Fn(usize) -> f64, z: &mut [f64]) -> f64 {
+    let mut zz = 0.0;
+    for r in 0..m {
+        let mut acc = d(r);
+        for c in 0..r {
+            acc -= l[r * m + c] * z[c];
+        }
+        let v = acc / l[r * m + r];
+        z[r] = v;
+        zz += v * v;
+    }
+    zz
+}
+
+/// `Σ vᵢ²`, in order.
+#[inline(always)]
+fn sum_sq(v: &[f64]) -> f64 {
+    v.iter().fold(0.0, |a, x| a + x * x)
+}
+
+/// `Σ ln L_cc` of an `m × m` factor, in order.
+#[inline(always)]
+fn log_diag(l: &[f64], m: usize) -> f64 {
+    (0..m).fold(0.0, |a, c| a + l[c * m + c].ln())
 }
