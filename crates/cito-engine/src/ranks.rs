@@ -120,6 +120,32 @@ impl Ranks for ThreadRanks<'_> {
     }
 }
 
+/// One `all_gather` in which every rank also learns whether another failed: each rank
+/// sends a status flag (0 ok, 1 failed) and, if ok, the record `encode` writes. After
+/// the collective a failed rank returns its own error and every other rank
+/// [`EngineError::Rank`] of the first failed rank, so all stop at the same
+/// collective. Otherwise: this rank's value and every rank's record, flag first.
+pub(crate) fn gather_or_stop<T, E: Into<EngineError>>(
+    ranks: &dyn Ranks,
+    local: Result<T, E>,
+    encode: impl FnOnce(&T, &mut Vec<f64>),
+) -> Result<(T, Vec<Vec<f64>>), EngineError> {
+    let mut mine = Vec::new();
+    match &local {
+        Err(_) => mine.push(1.0),
+        Ok(v) => {
+            mine.push(0.0);
+            encode(v, &mut mine);
+        }
+    }
+    let all = ranks.all_gather(&mine);
+    let local = local.map_err(Into::into)?;
+    if let Some(rank) = all.iter().position(|v| v.first() != Some(&0.0)) {
+        return Err(EngineError::Rank { rank });
+    }
+    Ok((local, all))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -147,30 +173,4 @@ mod tests {
             }
         }
     }
-}
-
-/// One `all_gather` in which every rank also learns whether another failed: each rank
-/// sends a status flag (0 ok, 1 failed) and, if ok, the record `encode` writes. After
-/// the collective a failed rank returns its own error and every other rank
-/// [`EngineError::Rank`] of the first failed rank, so all stop at the same
-/// collective. Otherwise: this rank's value and every rank's record, flag first.
-pub(crate) fn gather_or_stop<T, E: Into<EngineError>>(
-    ranks: &dyn Ranks,
-    local: Result<T, E>,
-    encode: impl FnOnce(&T, &mut Vec<f64>),
-) -> Result<(T, Vec<Vec<f64>>), EngineError> {
-    let mut mine = Vec::new();
-    match &local {
-        Err(_) => mine.push(1.0),
-        Ok(v) => {
-            mine.push(0.0);
-            encode(v, &mut mine);
-        }
-    }
-    let all = ranks.all_gather(&mine);
-    let local = local.map_err(Into::into)?;
-    if let Some(rank) = all.iter().position(|v| v.first() != Some(&0.0)) {
-        return Err(EngineError::Rank { rank });
-    }
-    Ok((local, all))
 }

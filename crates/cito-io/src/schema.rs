@@ -1663,8 +1663,10 @@ mod tests {
         );
         assert!(n.contains(&"pred_cov_a_b") && n.contains(&"cl_u_cov_a_a"));
         assert_eq!(n.last(), Some(&"cl_u_cov_a_a"));
-        let p = paths::columns(&s(&["a"]), &s(&["a"]));
+        let p = paths::columns(&s(&["a"]), &s(&["a"]), false);
         assert_eq!(names(&p), ["path", "step", "t", "x_a", "u_a", "log_w"]);
+        let p = paths::columns(&s(&["a"]), &[], true);
+        assert_eq!(names(&p), ["path", "step", "t", "x_a", "log_w", "ancestor"]);
     }
 
     #[test]
@@ -1678,7 +1680,7 @@ mod tests {
 
     #[test]
     fn build_checks_types_and_nulls() {
-        let c = paths::columns(&s(&["a"]), &[]);
+        let c = paths::columns(&s(&["a"]), &[], false);
         let ok = build(&c, |r| match r {
             paths::Col::Path | paths::Col::Step => ColumnData::U64(vec![0, 1]),
             paths::Col::T => ColumnData::F64(vec![Some(0.0), Some(1.0)]),
