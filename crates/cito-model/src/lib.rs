@@ -8,7 +8,8 @@
 //!   limit cycle eq:07-27, affine, Lorenz-96) and potentials (quadratic target, log
 //!   barrier, double well, EKF observation);
 //! * [`scenario`] — the TOML scenario format, validated into a [`Scenario`] whose
-//!   [`Scenario::visit`] hands a monomorphised model to a [`ModelVisitor`];
+//!   [`Scenario::visit`] hands its model (the built-ins behind [`DynDrift`] and
+//!   [`DynPotential`]) to a [`ModelVisitor`];
 //! * [`terminal`] — the terminal functions `C_N(x)` of the dual backward formula
 //!   (`cito expect --terminal`);
 //! * [`dense`] — the few row-major matrix helpers validation needs;
@@ -41,4 +42,6 @@ pub use scenario::{
     TableReader,
 };
 pub use traits::DiffusionSchedule;
-pub use traits::{At, Drift, ItoModel, Model, ModelSpec, NoPotential, Potential};
+pub use traits::{
+    At, Drift, DynDrift, DynPotential, ItoModel, Model, ModelSpec, NoPotential, Potential,
+};

@@ -827,3 +827,147 @@ fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [f64]) -> R) -> R {
         f(&mut buf)
     }
 }
+
+/// A drift behind a trait object: the drift type of the one model type that
+/// [`Scenario::visit`](crate::Scenario::visit) hands every scenario on as, whatever
+/// its built-in drift, so the engine is compiled once and not once per pair of a
+/// built-in drift and potential (32 pairs: most of a release build's time).
+///
+/// Every method forwards to the drift's own (its overrides, or the trait's defaults
+/// compiled for its type), so the values are those of the concrete drift, bit for
+/// bit. The cost is one indirect call per call: the samplers call the block methods
+/// once per block or chunk of paths, and the per-point ones only in the per-path
+/// kernels of larger dimensions, where one call is dwarfed by the `O(m³)` algebra
+/// around it.
+#[derive(Clone, Copy)]
+pub struct DynDrift<'a>(pub &'a dyn Drift);
+
+impl std::fmt::Debug for DynDrift<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "DynDrift(m = {})", self.0.dim())
+    }
+}
+
+impl Drift for DynDrift<'_> {
+    #[inline]
+    fn dim(&self) -> usize {
+        self.0.dim()
+    }
+    #[inline]
+    fn eval(&self, t: f64, x: &[f64], out: &mut [f64]) {
+        self.0.eval(t, x, out)
+    }
+    #[inline]
+    fn jacobian(&self, t: f64, x: &[f64], out: &mut [f64]) {
+        self.0.jacobian(t, x, out)
+    }
+    #[inline]
+    fn is_affine(&self) -> bool {
+        self.0.is_affine()
+    }
+    #[inline]
+    fn eval_block(&self, t: f64, xs: &[f64], n: usize, out: &mut [f64]) {
+        self.0.eval_block(t, xs, n, out)
+    }
+    #[inline]
+    fn euler_block(
+        &self,
+        t: f64,
+        dt: f64,
+        b: &[f64],
+        eps: &[f64],
+        xs: &mut [f64],
+        n: usize,
+        f: &mut [f64],
+    ) -> bool {
+        self.0.euler_block(t, dt, b, eps, xs, n, f)
+    }
+    #[inline]
+    fn eval_jacobian_block(&self, t: f64, xs: &[f64], n: usize, f: &mut [f64], jac: &mut [f64]) {
+        self.0.eval_jacobian_block(t, xs, n, f, jac)
+    }
+}
+
+/// A potential behind a trait object: the potential type of the one model type of
+/// [`Scenario::visit`](crate::Scenario::visit) (see [`DynDrift`]). Every method
+/// forwards to the potential's own, so the values are bit for bit the concrete
+/// potential's.
+#[derive(Clone, Copy)]
+pub struct DynPotential<'a>(pub &'a dyn Potential);
+
+impl std::fmt::Debug for DynPotential<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "DynPotential(n = {})", self.0.residual_dim())
+    }
+}
+
+impl Potential for DynPotential<'_> {
+    #[inline]
+    fn residual_dim(&self) -> usize {
+        self.0.residual_dim()
+    }
+    #[inline]
+    fn residual(&self, at: At, x: &[f64], l: &mut [f64]) {
+        self.0.residual(at, x, l)
+    }
+    #[inline]
+    fn residual_jacobian(&self, at: At, x: &[f64], out: &mut [f64]) {
+        self.0.residual_jacobian(at, x, out)
+    }
+    #[inline]
+    fn residual_curvature(&self, at: At, x: &[f64], g: &[f64], out: &mut [f64]) {
+        self.0.residual_curvature(at, x, g, out)
+    }
+    #[inline]
+    fn value(&self, at: At, l: &[f64]) -> f64 {
+        self.0.value(at, l)
+    }
+    #[inline]
+    fn gradient(&self, at: At, l: &[f64], out: &mut [f64]) {
+        self.0.gradient(at, l, out)
+    }
+    #[inline]
+    fn hessian(&self, at: At, l: &[f64], out: &mut [f64]) {
+        self.0.hessian(at, l, out)
+    }
+    #[inline]
+    fn residual_is_affine(&self) -> bool {
+        self.0.residual_is_affine()
+    }
+    #[inline]
+    fn value_is_quadratic(&self) -> bool {
+        self.0.value_is_quadratic()
+    }
+    #[inline]
+    fn sigma_nu_is_constant(&self) -> bool {
+        self.0.sigma_nu_is_constant()
+    }
+    #[inline]
+    fn value_block(&self, at: At, m: usize, xs: &[f64], n: usize, out: &mut [f64]) {
+        self.0.value_block(at, m, xs, n, out)
+    }
+    #[inline]
+    fn gradient_block(
+        &self,
+        at: At,
+        m: usize,
+        xs: &[f64],
+        n: usize,
+        l: &mut [f64],
+        v: &mut [f64],
+        g: &mut [f64],
+    ) {
+        self.0.gradient_block(at, m, xs, n, l, v, g)
+    }
+    #[inline]
+    fn linearize_block(
+        &self,
+        at: At,
+        m: usize,
+        xs: &[f64],
+        n: usize,
+        out: LinearizationMut<'_>,
+    ) -> LinearizationShape {
+        self.0.linearize_block(at, m, xs, n, out)
+    }
+}

@@ -1,7 +1,8 @@
 //! The built-in models of a scenario: the [`BuiltinDrift`] and [`BuiltinPotential`]
 //! enums, their construction from the file's `[drift]` and `[potential]` tables, and
 //! the [`ModelVisitor`] through which [`Scenario::visit`] hands them on as one
-//! concrete `M: Model`, so the hot loops never match on an enum.
+//! `M: Model` (the built-ins behind trait objects), so the hot loops never match on
+//! an enum and the engine is compiled once for all of them.
 
 use super::LoadOptions;
 use super::Scenario;
@@ -17,7 +18,7 @@ use crate::potential::{
     DoubleWell, LinearMeasurement, LogBarrier, Measurement, Observation, QuadraticTarget,
     RangeBearing, Ranges,
 };
-use crate::traits::{Drift, ItoModel, Model, ModelSpec, NoPotential, Potential};
+use crate::traits::{Drift, DynDrift, DynPotential, ItoModel, Model, Potential};
 use std::path::Path;
 
 /// A built-in drift.
@@ -52,9 +53,9 @@ pub enum BuiltinPotential {
     Expression(Box<ExprPotential>),
 }
 
-/// Something to run on a concrete model type: the way to turn a [`Scenario`] with its
-/// built-in enums into a monomorphised `M: Model`, so the hot loops never match on
-/// an enum.
+/// Something to run on a scenario's model: the way to turn a [`Scenario`] with its
+/// built-in enums into an `M: Model` whose hot loops never match on an enum (see
+/// [`Scenario::visit`]).
 pub trait ModelVisitor {
     /// The result.
     type Output;
@@ -79,16 +80,35 @@ impl Scenario {
         }
     }
 
-    /// Runs `visitor` on this scenario's model as a concrete type.
+    /// Runs `visitor` on this scenario's model: an [`ItoModel`] of the built-in drift
+    /// and potential behind trait objects ([`DynDrift`], [`DynPotential`]), one model
+    /// type for every scenario, so a visitor (a whole engine run) is compiled once
+    /// and not once per pair of built-ins. The hot loops still never match on an
+    /// enum: they call the model's block methods, one indirect call per block or chunk
+    /// of paths, and those run the built-in's own code.
     pub fn visit<V: ModelVisitor>(&self, visitor: V) -> V::Output {
-        match &self.drift {
-            BuiltinDrift::LimitCycle(d) => visit_potential(&self.spec, d, &self.potential, visitor),
-            BuiltinDrift::Affine(d) => visit_potential(&self.spec, d, &self.potential, visitor),
-            BuiltinDrift::Expression(d) => {
-                visit_potential(&self.spec, &**d, &self.potential, visitor)
-            }
-            BuiltinDrift::Lorenz96(d) => visit_potential(&self.spec, d, &self.potential, visitor),
-        }
+        let drift: &dyn Drift = match &self.drift {
+            BuiltinDrift::LimitCycle(d) => d,
+            BuiltinDrift::Affine(d) => d,
+            BuiltinDrift::Expression(d) => &**d,
+            BuiltinDrift::Lorenz96(d) => d,
+        };
+        let potential: Option<&dyn Potential> = self.potential.as_ref().map(|p| match p {
+            BuiltinPotential::QuadraticTarget(p) => p as &dyn Potential,
+            BuiltinPotential::LogBarrier(p) => p,
+            BuiltinPotential::DoubleWell(p) => p,
+            BuiltinPotential::ObservationLinear(p) => p,
+            BuiltinPotential::ObservationRangeBearing(p) => p,
+            BuiltinPotential::ObservationRanges(p) => p,
+            BuiltinPotential::Expression(p) => &**p,
+        });
+        let drift = DynDrift(drift);
+        let potential = potential.map(DynPotential);
+        visitor.visit(&ItoModel {
+            spec: &self.spec,
+            drift: &drift,
+            potential: potential.as_ref(),
+        })
     }
 
     /// Evaluates the measurement `h(x)` of an observation potential (used to generate
@@ -122,36 +142,6 @@ impl Scenario {
             BuiltinPotential::ObservationRanges(o) => go(o),
             _ => return None,
         })
-    }
-}
-
-fn visit_potential<D: Drift, V: ModelVisitor>(
-    spec: &ModelSpec,
-    drift: &D,
-    potential: &Option<BuiltinPotential>,
-    visitor: V,
-) -> V::Output {
-    fn with<D: Drift, P: Potential, V: ModelVisitor>(
-        spec: &ModelSpec,
-        drift: &D,
-        p: Option<&P>,
-        visitor: V,
-    ) -> V::Output {
-        visitor.visit(&ItoModel {
-            spec,
-            drift,
-            potential: p,
-        })
-    }
-    match potential {
-        None => with::<D, NoPotential, V>(spec, drift, None, visitor),
-        Some(BuiltinPotential::QuadraticTarget(p)) => with(spec, drift, Some(p), visitor),
-        Some(BuiltinPotential::LogBarrier(p)) => with(spec, drift, Some(p), visitor),
-        Some(BuiltinPotential::DoubleWell(p)) => with(spec, drift, Some(p), visitor),
-        Some(BuiltinPotential::ObservationLinear(p)) => with(spec, drift, Some(p), visitor),
-        Some(BuiltinPotential::ObservationRangeBearing(p)) => with(spec, drift, Some(p), visitor),
-        Some(BuiltinPotential::ObservationRanges(p)) => with(spec, drift, Some(p), visitor),
-        Some(BuiltinPotential::Expression(p)) => with(spec, drift, Some(&**p), visitor),
     }
 }
 

@@ -41,7 +41,7 @@
 //! * `validate` — the whole file validated into a [`ModelSpec`] with its built-in
 //!   drift, potential and control;
 //! * `builtin` — [`BuiltinDrift`], [`BuiltinPotential`], their construction from
-//!   the file, and the [`ModelVisitor`] that hands them on as a concrete `M: Model`;
+//!   the file, and the [`ModelVisitor`] that hands them on as one `M: Model`;
 //! * `observations` — the [`TableReader`] of observation tables and the layout of
 //!   the observations by step;
 //! * `error` — [`ScenarioError`].
