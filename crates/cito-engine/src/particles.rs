@@ -518,11 +518,23 @@ fn gather_sorted(
         let (lo, hi) = (bi * b, (bi + 1) * b);
         let j1 = j0 + anc[j0..n].partition_point(|&a| (a as usize) < hi);
         let (src, ns) = (old[bi].x, old[bi].n());
-        for c in 0..m {
-            let s = &src[c * ns..(c + 1) * ns];
-            let d = &mut x[c * n + j0..c * n + j1];
-            for (d, &a) in d.iter_mut().zip(&anc[j0..j1]) {
-                *d = s[a as usize - lo];
+        let anc = &anc[j0..j1];
+        if m == 2 {
+            // Both coordinates in one pass: one index load and check per slot.
+            let (s0, s1) = src[..2 * ns].split_at(ns);
+            let (d0, d1) = x[..2 * n].split_at_mut(n);
+            let (d0, d1) = (&mut d0[j0..j1], &mut d1[j0..j1]);
+            for ((d0, d1), &a) in d0.iter_mut().zip(d1.iter_mut()).zip(anc) {
+                let i = a as usize - lo;
+                (*d0, *d1) = (s0[i], s1[i]);
+            }
+        } else {
+            for c in 0..m {
+                let s = &src[c * ns..(c + 1) * ns];
+                let d = &mut x[c * n + j0..c * n + j1];
+                for (d, &a) in d.iter_mut().zip(anc) {
+                    *d = s[a as usize - lo];
+                }
             }
         }
         j0 = j1;
@@ -614,7 +626,54 @@ impl<'a, 'o, 'r: 'o> Dest<'a, 'o, 'r> {
 
 #[cfg(test)]
 mod tests {
-    use super::first_slots;
+    use super::{first_slots, gather_sorted};
+    use cito_samplers::{BlockRange, BlockReport};
+
+    /// `gather_sorted` copies coordinate `c` of particle `anc[j]` into slot `j`, for
+    /// `m = 2` (the one-pass branch) and other `m`, across old blocks of `b = 4` with a
+    /// short last block, ancestors repeated and skipped.
+    #[test]
+    fn gather_sorted_copies_each_ancestors_coordinates() {
+        let (b, sizes) = (4usize, [4usize, 4, 3]);
+        for m in [1usize, 2, 3] {
+            // Old block k, particle i, coordinate c holds 100 k + 10 i + c.
+            let olds: Vec<Vec<f64>> = sizes
+                .iter()
+                .enumerate()
+                .map(|(k, &ns)| {
+                    (0..m * ns)
+                        .map(|e| (100 * k + 10 * (e % ns) + e / ns) as f64)
+                        .collect()
+                })
+                .collect();
+            let reports: Vec<BlockReport<'_>> = olds
+                .iter()
+                .enumerate()
+                .map(|(k, x)| {
+                    let range = BlockRange {
+                        seed: 1,
+                        first_path: (k * b) as u64,
+                        n: sizes[k],
+                    };
+                    BlockReport::states(range, m, x)
+                })
+                .collect();
+            let anc: [u32; 7] = [0, 0, 3, 4, 7, 9, 10];
+            let n = anc.len();
+            let mut x = vec![f64::NAN; m * n];
+            gather_sorted(&mut x, n, m, &anc, b, &reports);
+            for (j, &a) in anc.iter().enumerate() {
+                let (k, i) = (a as usize / b, a as usize % b);
+                for c in 0..m {
+                    assert_eq!(
+                        x[c * n + j],
+                        (100 * k + 10 * i + c) as f64,
+                        "m {m} slot {j}"
+                    );
+                }
+            }
+        }
+    }
 
     /// The closed form with its one-slot correction equals the count by brute force,
     /// including totals that land exactly on (or one ulp around) positions.

@@ -6,6 +6,8 @@
 //! compare the two. With dimensions known at compile time ([`Fixed`]) every loop
 //! below has a constant trip count and unrolls.
 
+use wide::f64x4;
+
 /// The dimensions of a kernel call: state `m`, residual `n`, control `p`.
 pub trait Dims: Copy + Send + Sync {
     /// State dimension.
@@ -171,29 +173,71 @@ pub use cito_stats::exp_nonpos_deg12 as exp_nonpos;
 /// keep a fixed summation order).
 const LANES: usize = 8;
 
+const NEG_INF: f64x4 = f64x4::splat(f64::NEG_INFINITY);
+
+/// The lane-wise running maximum and the count of `−∞` entries of the reductions
+/// below: [`LANES`] accumulator lanes as two 4-wide vectors, lane `l` taking the
+/// entries `≡ l (mod LANES)` with `if x > max { x } else { max }` (a NaN never
+/// replaces the maximum), the lanes folded with `f64::max` in lane order at the end.
+/// The same values as the plain loop over lane arrays, which LLVM left scalar with a
+/// branch per entry (the `u64::from(bool)` count and the `is_finite` select stopped
+/// its vectoriser): written with `wide` vectors, the reductions are vector code.
+#[derive(Debug, Clone, Copy)]
+struct MaxDead {
+    max: [f64x4; 2],
+    dead: u64,
+}
+
+impl MaxDead {
+    fn new() -> Self {
+        MaxDead {
+            max: [NEG_INF; 2],
+            dead: 0,
+        }
+    }
+
+    /// Takes the entries `4 h .. 4 h + 4` of a chunk of [`LANES`].
+    #[inline(always)]
+    fn push(&mut self, h: usize, x: f64x4) {
+        self.max[h] = x.simd_gt(self.max[h]).select(x, self.max[h]);
+        self.dead += u64::from(x.simd_eq(NEG_INF).to_bitmask().count_ones());
+    }
+
+    /// The maximum of the lanes, folded in lane order.
+    fn lanes_max(&self) -> f64 {
+        let (a, b) = (self.max[0].to_array(), self.max[1].to_array());
+        a.iter()
+            .chain(&b)
+            .fold(f64::NEG_INFINITY, |acc, &v| acc.max(v))
+    }
+}
+
+/// Four entries of a slice as a vector.
+#[inline(always)]
+fn load4(s: &[f64]) -> f64x4 {
+    f64x4::from([s[0], s[1], s[2], s[3]])
+}
+
 /// `log_w −= V Δt` (`−∞` where `V` is `+∞`, outside the domain, or NaN, a non-finite
 /// state), and the largest new log-weight with the count of `−∞` ones, in one pass
-/// (lane-wise, so it vectorises).
+/// (lane-wise vector code, see [`MaxDead`]).
 pub fn reweight_max(log_w: &mut [f64], v: &[f64], dt: f64) -> (f64, u64) {
     let v = &v[..log_w.len()];
-    let mut max = [f64::NEG_INFINITY; LANES];
-    let mut dead = [0u64; LANES];
+    let vdt = f64x4::splat(dt);
+    let mut acc = MaxDead::new();
     let mut lc = log_w.chunks_exact_mut(LANES);
     let mut vc = v.chunks_exact(LANES);
     for (lw, v) in (&mut lc).zip(&mut vc) {
-        for l in 0..LANES {
-            let x = if v[l].is_finite() {
-                lw[l] - v[l] * dt
-            } else {
-                f64::NEG_INFINITY
-            };
-            lw[l] = x;
-            max[l] = if x > max[l] { x } else { max[l] };
-            dead[l] += u64::from(x == f64::NEG_INFINITY);
+        for h in 0..2 {
+            let (lw, v) = (&mut lw[4 * h..4 * h + 4], load4(&v[4 * h..]));
+            // `lw − V Δt` (the product, then the difference: the scalar operations).
+            let x = v.is_finite().select(load4(lw) - v * vdt, NEG_INF);
+            lw.copy_from_slice(&x.to_array());
+            acc.push(h, x);
         }
     }
-    let mut lmax = max.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b));
-    let mut killed: u64 = dead.iter().sum();
+    let mut lmax = acc.lanes_max();
+    let mut killed = acc.dead;
     for (lw, v) in lc.into_remainder().iter_mut().zip(vc.remainder()) {
         *lw = if v.is_finite() {
             *lw - v * dt
@@ -206,19 +250,18 @@ pub fn reweight_max(log_w: &mut [f64], v: &[f64], dt: f64) -> (f64, u64) {
     (lmax, killed)
 }
 
-/// The largest log-weight and the count of `−∞` ones (lane-wise, so it vectorises).
+/// The largest log-weight and the count of `−∞` ones (lane-wise vector code, see
+/// [`MaxDead`]).
 pub fn max_and_dead(log_w: &[f64]) -> (f64, u64) {
-    let mut max = [f64::NEG_INFINITY; LANES];
-    let mut dead = [0u64; LANES];
+    let mut acc = MaxDead::new();
     let mut chunks = log_w.chunks_exact(LANES);
     for ch in &mut chunks {
-        for l in 0..LANES {
-            max[l] = if ch[l] > max[l] { ch[l] } else { max[l] };
-            dead[l] += u64::from(ch[l] == f64::NEG_INFINITY);
+        for h in 0..2 {
+            acc.push(h, load4(&ch[4 * h..]));
         }
     }
-    let mut lmax = max.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b));
-    let mut killed: u64 = dead.iter().sum();
+    let mut lmax = acc.lanes_max();
+    let mut killed = acc.dead;
     for &lw in chunks.remainder() {
         lmax = lmax.max(lw);
         killed += u64::from(lw == f64::NEG_INFINITY);
@@ -229,6 +272,97 @@ pub fn max_and_dead(log_w: &[f64]) -> (f64, u64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The plain lane-array loops the vector reductions replace (the code before
+    /// them), as the reference of their bits.
+    fn reweight_max_plain(log_w: &mut [f64], v: &[f64], dt: f64) -> (f64, u64) {
+        let mut max = [f64::NEG_INFINITY; LANES];
+        let mut dead = [0u64; LANES];
+        let n = log_w.len() / LANES * LANES;
+        for i in 0..n {
+            let l = i % LANES;
+            let x = if v[i].is_finite() {
+                log_w[i] - v[i] * dt
+            } else {
+                f64::NEG_INFINITY
+            };
+            log_w[i] = x;
+            max[l] = if x > max[l] { x } else { max[l] };
+            dead[l] += u64::from(x == f64::NEG_INFINITY);
+        }
+        let mut lmax = max.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b));
+        let mut killed: u64 = dead.iter().sum();
+        for i in n..log_w.len() {
+            log_w[i] = if v[i].is_finite() {
+                log_w[i] - v[i] * dt
+            } else {
+                f64::NEG_INFINITY
+            };
+            lmax = lmax.max(log_w[i]);
+            killed += u64::from(log_w[i] == f64::NEG_INFINITY);
+        }
+        (lmax, killed)
+    }
+
+    /// The vector reductions give the plain loops' bits: log-weights and potentials
+    /// with ±∞, NaN, signed zeros and ordinary values mixed, every length 0..40 (full
+    /// chunks and remainders), several `Δt`.
+    #[test]
+    fn vector_reductions_equal_the_plain_loops() {
+        let special = [
+            0.0,
+            -0.0,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            1.5,
+            -2.25,
+            1e300,
+            -1e300,
+            5e-324,
+        ];
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let value = |r: u64| {
+            if r.is_multiple_of(3) {
+                special[(r / 3) as usize % special.len()]
+            } else {
+                ((r >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 40.0
+            }
+        };
+        for len in 0..40 {
+            for trial in 0..25 {
+                let lw: Vec<f64> = (0..len).map(|_| value(next())).collect();
+                let v: Vec<f64> = (0..len).map(|_| value(next())).collect();
+                let dt = [0.01, 1.0, 3.5][trial % 3];
+                let (mut a, mut b) = (lw.clone(), lw.clone());
+                let (ma, ka) = reweight_max(&mut a, &v, dt);
+                let (mb, kb) = reweight_max_plain(&mut b, &v, dt);
+                assert_eq!((ma.to_bits(), ka), (mb.to_bits(), kb), "len {len}");
+                let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&a), bits(&b), "len {len}");
+                // `max_and_dead` of the new log-weights: the plain loop's fold.
+                let (mc, kc) = max_and_dead(&a);
+                let mut max = [f64::NEG_INFINITY; LANES];
+                let n = len / LANES * LANES;
+                for i in 0..n {
+                    let l = i % LANES;
+                    max[l] = if a[i] > max[l] { a[i] } else { max[l] };
+                }
+                let mut want = max.iter().fold(f64::NEG_INFINITY, |x, &y| x.max(y));
+                for &x in &a[n..] {
+                    want = want.max(x);
+                }
+                let dead = a.iter().filter(|&&x| x == f64::NEG_INFINITY).count() as u64;
+                assert_eq!((mc.to_bits(), kc), (want.to_bits(), dead), "len {len}");
+            }
+        }
+    }
 
     #[test]
     fn inclusive_prefix_sums() {
