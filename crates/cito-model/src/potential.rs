@@ -164,9 +164,15 @@ impl QuadraticForm {
     /// residuals are already in `out.l` (structure of arrays), in the order of
     /// operations of [`value`](Self::value) and [`gradient`](Self::gradient).
     pub(crate) fn finish_block(&self, np: usize, out: &mut LinearizationMut<'_>) {
+        self.finish_block_as(np, out, false)
+    }
+
+    /// [`finish_block`](Self::finish_block), with `w = W` at the first point only when
+    /// `lean` (see [`Potential::linearize_block_lean`]).
+    pub(crate) fn finish_block_as(&self, np: usize, out: &mut LinearizationMut<'_>, lean: bool) {
         let r = self.n;
         if r == 2 {
-            return self.finish_block_2d(np, out);
+            return self.finish_block_2d(np, out, lean);
         }
         let l = &out.l[..r * np];
         let g = &mut out.g[..r * np];
@@ -191,14 +197,19 @@ impl QuadraticForm {
             *vi *= 0.5;
         }
         for (k, a) in self.w.iter().enumerate() {
-            out.w[k * np..(k + 1) * np].fill(*a);
+            let wk = &mut out.w[k * np..(k + 1) * np];
+            if lean {
+                wk[..np.min(1)].fill(*a);
+            } else {
+                wk.fill(*a);
+            }
         }
     }
 }
 
 impl QuadraticForm {
-    /// [`finish_block`](Self::finish_block) for `n = 2` in one pass.
-    fn finish_block_2d(&self, np: usize, out: &mut LinearizationMut<'_>) {
+    /// [`finish_block_as`](Self::finish_block_as) for `n = 2` in one pass.
+    fn finish_block_2d(&self, np: usize, out: &mut LinearizationMut<'_>, lean: bool) {
         let w = &self.w;
         let (w00, w01, w10, w11) = (w[0], w[1], w[2], w[3]);
         let (l0, l1) = out.l[..2 * np].split_at(np);
@@ -207,6 +218,19 @@ impl QuadraticForm {
         let (h00, rest) = out.w[..4 * np].split_at_mut(np);
         let (h01, rest) = rest.split_at_mut(np);
         let (h10, h11) = rest.split_at_mut(np);
+        if lean {
+            for i in 0..np {
+                let (a, b) = (l0[i], l1[i]);
+                let (ga, gb) = (w00 * a + w01 * b, w10 * a + w11 * b);
+                g0[i] = ga;
+                g1[i] = gb;
+                v[i] = 0.5 * (a * ga + b * gb);
+            }
+            if np > 0 {
+                (h00[0], h01[0], h10[0], h11[0]) = (w00, w01, w10, w11);
+            }
+            return;
+        }
         for i in 0..np {
             let (a, b) = (l0[i], l1[i]);
             let (ga, gb) = (w00 * a + w01 * b, w10 * a + w11 * b);
@@ -350,7 +374,34 @@ impl Potential for QuadraticTarget {
         m: usize,
         xs: &[f64],
         n: usize,
+        out: LinearizationMut<'_>,
+    ) -> LinearizationShape {
+        self.linearize_as(at, m, xs, n, out, false)
+    }
+    fn linearize_block_lean(
+        &self,
+        at: At,
+        m: usize,
+        xs: &[f64],
+        n: usize,
+        out: LinearizationMut<'_>,
+    ) -> LinearizationShape {
+        self.linearize_as(at, m, xs, n, out, true)
+    }
+}
+
+impl QuadraticTarget {
+    /// [`Potential::linearize_block`], or with `lean` its lean form
+    /// ([`Potential::linearize_block_lean`]): the identity `∂l/∂x` (when `r = m`) not
+    /// written, the constant `∇²_l V` only at the first point.
+    fn linearize_as(
+        &self,
+        at: At,
+        m: usize,
+        xs: &[f64],
+        n: usize,
         mut out: LinearizationMut<'_>,
+        lean: bool,
     ) -> LinearizationShape {
         let r = self.form.n;
         if r > BLOCK_DIM || r > m {
@@ -366,8 +417,10 @@ impl Potential for QuadraticTarget {
                 *l = x - d[j];
             }
         }
-        identity_block(r, m, n, out.dl);
-        self.form.finish_block(n, &mut out);
+        if !(lean && r == m) {
+            identity_block(r, m, n, out.dl);
+        }
+        self.form.finish_block_as(n, &mut out, lean);
         LinearizationShape {
             identity_jacobian: r == m,
             constant_hessian: true,

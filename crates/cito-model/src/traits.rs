@@ -368,6 +368,27 @@ pub trait Potential: Send + Sync {
         linearize_block_per_point(self, at, m, xs, n, out);
         LinearizationShape::default()
     }
+    /// [`linearize_block`](Self::linearize_block) for a caller that reads `∂l/∂x` only
+    /// when the returned shape does not claim [`identity_jacobian`], and `∇²_l V` only
+    /// at the first point when it claims [`constant_hessian`] (the 2-D closed-loop
+    /// kernel, which fills the same chunk buffer every step): an implementation may
+    /// leave the rest of those two outputs as they were. `l`, `V` and `∇_l V` are
+    /// written as by `linearize_block`, with the same values. The default is
+    /// `linearize_block`; the quadratic target skips its identity and constant
+    /// columns.
+    ///
+    /// [`identity_jacobian`]: LinearizationShape::identity_jacobian
+    /// [`constant_hessian`]: LinearizationShape::constant_hessian
+    fn linearize_block_lean(
+        &self,
+        at: At,
+        m: usize,
+        xs: &[f64],
+        n: usize,
+        out: LinearizationMut<'_>,
+    ) -> LinearizationShape {
+        self.linearize_block(at, m, xs, n, out)
+    }
 }
 
 /// The point-by-point loop of the block defaults: point `i` of `xs` (`m`
@@ -969,5 +990,16 @@ impl Potential for DynPotential<'_> {
         out: LinearizationMut<'_>,
     ) -> LinearizationShape {
         self.0.linearize_block(at, m, xs, n, out)
+    }
+    #[inline]
+    fn linearize_block_lean(
+        &self,
+        at: At,
+        m: usize,
+        xs: &[f64],
+        n: usize,
+        out: LinearizationMut<'_>,
+    ) -> LinearizationShape {
+        self.0.linearize_block_lean(at, m, xs, n, out)
     }
 }

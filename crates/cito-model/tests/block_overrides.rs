@@ -321,6 +321,69 @@ fn check_potential_in(
                 );
             }
         }
+
+        // The lean form, into buffers of NaN: the same shape and the same `l`, `V`,
+        // `∇V` as the full one, `∂l/∂x` unless the shape says identity, `∇²V` at the
+        // first point (and at all unless the shape says constant).
+        let nan = |len: usize| vec![f64::NAN; len];
+        let (mut lc, mut dlc, mut vlc, mut gc, mut wc) = (
+            nan(r * N),
+            nan(r * m * N),
+            nan(N),
+            nan(r * N),
+            nan(r * r * N),
+        );
+        let full = p.linearize_block(
+            at,
+            m,
+            &xs,
+            N,
+            LinearizationMut {
+                l: &mut la,
+                dl: &mut dla,
+                v: &mut vla,
+                g: &mut ga,
+                w: &mut wa,
+            },
+        );
+        let lean = p.linearize_block_lean(
+            at,
+            m,
+            &xs,
+            N,
+            LinearizationMut {
+                l: &mut lc,
+                dl: &mut dlc,
+                v: &mut vlc,
+                g: &mut gc,
+                w: &mut wc,
+            },
+        );
+        assert_eq!(lean, full, "{}", what("linearize_block_lean shape"));
+        assert_bits(&what("linearize_block_lean l"), &lc, &la);
+        for i in 0..N {
+            if !(0..r).all(|j| la[j * N + i].is_finite()) {
+                continue;
+            }
+            let at_i = |v: &[f64], len: usize| (0..len).map(|k| v[k * N + i]).collect::<Vec<_>>();
+            assert_bits(&what("linearize_block_lean V"), &[vlc[i]], &[vla[i]]);
+            if !vla[i].is_finite() {
+                continue;
+            }
+            assert_bits(
+                &what("linearize_block_lean g"),
+                &at_i(&gc, r),
+                &at_i(&ga, r),
+            );
+            if !full.identity_jacobian {
+                let (c, a) = (at_i(&dlc, r * m), at_i(&dla, r * m));
+                assert_bits(&what("linearize_block_lean dl"), &c, &a);
+            }
+            if i == 0 || !full.constant_hessian {
+                let (c, a) = (at_i(&wc, r * r), at_i(&wa, r * r));
+                assert_bits(&what("linearize_block_lean w"), &c, &a);
+            }
+        }
     }
 }
 

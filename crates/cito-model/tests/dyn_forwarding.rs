@@ -126,6 +126,20 @@ impl cito_model::Potential for Spy {
             constant_hessian: true,
         }
     }
+    fn linearize_block_lean(
+        &self,
+        _: At,
+        _: usize,
+        _: &[f64],
+        _: usize,
+        _: LinearizationMut<'_>,
+    ) -> LinearizationShape {
+        self.hit("linearize_block_lean");
+        LinearizationShape {
+            identity_jacobian: false,
+            constant_hessian: true,
+        }
+    }
 }
 
 #[test]
@@ -199,6 +213,21 @@ fn dyn_potential_forwards_every_method_to_the_potentials_own() {
     );
     assert!(shape.identity_jacobian && shape.constant_hessian);
     check("linearize_block", spy.take());
+    let shape = p.linearize_block_lean(
+        at,
+        1,
+        &x,
+        1,
+        LinearizationMut {
+            l: &mut a,
+            dl: &mut b,
+            v: &mut c,
+            g: &mut d,
+            w: &mut e,
+        },
+    );
+    assert!(!shape.identity_jacobian && shape.constant_hessian);
+    check("linearize_block_lean", spy.take());
 }
 
 /// The flags a scenario's model reports through `visit` (the wrappers) are those of

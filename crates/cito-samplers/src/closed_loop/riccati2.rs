@@ -10,11 +10,13 @@ use crate::kernels::{split_cols, split_cols_mut};
 use cito_model::traits::LinearizationMut;
 use cito_model::{Drift, Model, ModelSpec, Potential};
 
-/// Paths per chunk of the batched 2-D kernel: its scratch (23 arrays, 12 kB) stays in
-/// L1. (128 would spread the fixed cost of the model calls further, but then the
-/// potential's 4 kB `∂l/∂x` fill takes glibc's `rep stosb` path, which callgrind counts
-/// byte by byte: +30 instructions per path-step in `scripts/instructions.sh`.)
-const CHUNK: usize = 64;
+/// Paths per chunk of the batched 2-D kernel: its scratch (23 arrays, 23.5 kB) stays in
+/// L1. (It was 64 while the potential's call filled the `∂l/∂x` columns every chunk,
+/// whose 4 kB fill at 128 took glibc's `rep stosb` path, counted byte by byte by
+/// callgrind; the lean linearisation no longer writes them. Measured with
+/// `scripts/instructions.sh`: 64 → 143.65, 128 → 135.51, 256 → 131.50 per path-step;
+/// 256 would be 47 kB, past the L1 of most CPUs.)
+const CHUNK: usize = 128;
 
 /// The per-step constants of the batched 2-D kernel.
 #[derive(Debug, Clone, Copy)]
@@ -146,7 +148,9 @@ pub(super) fn chunk_2x2<M: Model>(
         let (v, tail) = tail.split_at_mut(col(C_G - C_V));
         let (g, w) = tail.split_at_mut(col(C_W - C_G));
         let out = LinearizationMut { l, dl, v, g, w };
-        pot.linearize_block(spec.at(k + 1), 2, &head[col(C_XM)..], len, out)
+        // Lean: the kernel reads `∂l/∂x` only without `identity_jacobian` and `∇²V`
+        // only at the first lane with `constant_hessian`.
+        pot.linearize_block_lean(spec.at(k + 1), 2, &head[col(C_XM)..], len, out)
     };
     let kernel: Kernel = match (shape.identity_jacobian, shape.constant_hessian, c.dt == 1.0) {
         (false, false, false) => riccati_lanes::<false, false, false>,
