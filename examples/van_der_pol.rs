@@ -284,6 +284,16 @@ fn main() -> Result<(), Box<dyn Error>> {
         ensemble::Col::Quantile(l, c) => {
             D::opt_f64s(cl.collected.iter().map(|h| Quantiles::read(h)[c][l]))
         }
+        // Only a tempered weighted run has these (`ensemble::tempering_columns`).
+        ensemble::Col::TemperIncrements => D::u64s(
+            steps
+                .iter()
+                .map(|s| s.tempering.map_or(0, |t| t.increments)),
+        ),
+        ensemble::Col::TemperAcceptance => opt(&|s| s.tempering.and_then(|t| t.acceptance)),
+        ensemble::Col::TemperDistinct => {
+            opt(&|s| s.tempering.and_then(|t| t.distinct.map(|d| d as f64)))
+        }
     })?;
     let meta: Vec<(String, String)> = [
         (schema::meta::VERSION, env!("CARGO_PKG_VERSION").to_string()),

@@ -41,6 +41,19 @@ pub(crate) struct SamplerFlags {
         allow_negative_numbers = true
     )]
     pub(crate) defensive: f64,
+    /// Weighted, bootstrap proposal: adaptive tempering with resample-move. Each
+    /// step's factor exp(−V Δt) is applied in increments that keep the ESS at α·N,
+    /// with resampling and pair moves of (x_k, x_{k+1}) between them; 0 < α < 1.
+    #[arg(long, value_name = "ALPHA", allow_negative_numbers = true)]
+    pub(crate) tempering: Option<f64>,
+    /// Weighted, with --tempering: Metropolis–Hastings sweeps after each resampling
+    /// between increments.
+    #[arg(long, default_value_t = 5, value_name = "M", requires = "tempering")]
+    pub(crate) tempering_moves: usize,
+    /// Weighted, with --tempering: the transitions each move reaches back over (the
+    /// head of the window is moved and the path re-simulated from it).
+    #[arg(long, default_value_t = 16, value_name = "L", requires = "tempering")]
+    pub(crate) tempering_lag: usize,
     /// Closed-loop: draw x₀ ~ N(x̂₀, P₀) instead of starting every path at x̂₀.
     #[arg(long)]
     pub(crate) closed_loop_drawn: bool,
@@ -48,4 +61,15 @@ pub(crate) struct SamplerFlags {
     /// path uses the difference equations' covariance and gain at their mean).
     #[arg(long, default_value = "per-path")]
     pub(crate) covariance: cito_engine::Covariance,
+}
+
+impl SamplerFlags {
+    /// `--tempering` and `--tempering-moves` as the engine takes them.
+    pub(crate) fn tempering(&self) -> Option<cito_engine::Tempering> {
+        self.tempering.map(|fraction| cito_engine::Tempering {
+            fraction,
+            moves: self.tempering_moves,
+            lag: self.tempering_lag,
+        })
+    }
 }

@@ -107,6 +107,8 @@ pub(crate) fn run(args: &MergeArgs) -> Result<ExitCode> {
         control: sampler.control,
         stats: moments.stats,
         control_stats: moments.control_stats,
+        // A sharded run cannot temper (`cito run` refuses it).
+        tempering: false,
     };
     let table = stats_table_of(&shape, &out.steps, None);
     crate::write_tables(&[(&args.out, &table, &first.merged_metadata())])?;

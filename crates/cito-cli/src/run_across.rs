@@ -27,6 +27,12 @@ pub(crate) fn check_flags(args: &RunArgs, size: usize, var: &str) -> Result<()> 
             "--quantiles: {launch}; a run across ranks does not merge quantile histograms yet: run --quantiles in one process"
         );
     }
+    if args.options.tempering.is_some() {
+        bail!(
+            "--tempering: {launch}; a run across ranks does not temper yet (its increments \
+             need the global ESS many times per step): run --tempering in one process"
+        );
+    }
     if args.paths_out.is_some() {
         bail!(
             "--paths-out: {launch}; a run across ranks records no paths: record them with a \

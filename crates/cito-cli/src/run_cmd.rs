@@ -172,6 +172,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<ExitCode> {
         resampler: args.options.resampler,
         proposal: args.options.proposal,
         defensive: args.options.defensive,
+        tempering: args.options.tempering(),
         strict: args.strict,
         closed_loop_drawn: args.options.closed_loop_drawn,
         closed_loop_covariance: args.options.covariance,
@@ -390,6 +391,7 @@ pub(crate) fn stats_table(
         control: cfg.sampler.control,
         stats: cfg.stats,
         control_stats: cfg.control_stats,
+        tempering: cfg.tempering.is_some(),
     };
     stats_table_of(&shape, steps, quantiles)
 }
@@ -406,6 +408,8 @@ pub(crate) struct StatsShape<'a> {
     pub(crate) stats: StatsLevel,
     /// The second moments kept of the controls.
     pub(crate) control_stats: StatsLevel,
+    /// Whether the run tempered its steps (the `temper_` columns).
+    pub(crate) tempering: bool,
 }
 
 /// [`stats_table`] of a run of that shape (also `cito merge`, which has no scenario
@@ -420,13 +424,19 @@ pub(crate) fn stats_table_of(
     let (m, p) = (shape.states.len(), shape.controls.len());
     let closed = shape.control;
     let opt = |f: &dyn Fn(&StepSummary) -> Option<f64>| D::opt_f64s(steps.iter().map(f));
-    let columns = ensemble::columns_with(
+    let mut columns = ensemble::columns_with(
         shape.states,
         shape.controls,
         quantiles.is_some(),
         schema_stats(shape.stats),
         schema_stats(shape.control_stats),
     );
+    if shape.tempering {
+        columns.extend(ensemble::tempering_columns());
+    }
+    let tempered = |f: &dyn Fn(&cito_engine::TemperingStep) -> Option<f64>| {
+        D::opt_f64s(steps.iter().map(|s| s.tempering.as_ref().and_then(f)))
+    };
     cito_io::schema::build(&columns, |col| match *col {
         Col::Step => D::u64s(steps.iter().map(|s| s.step as u64)),
         Col::T => D::f64s(steps.iter().map(|s| s.t)),
@@ -446,6 +456,13 @@ pub(crate) fn stats_table_of(
             let q = quantiles.expect("quantile columns only with quantiles");
             D::opt_f64s(q.iter().map(|step| step[c][l]))
         }
+        Col::TemperIncrements => D::u64s(
+            steps
+                .iter()
+                .map(|s| s.tempering.as_ref().map_or(0, |t| t.increments)),
+        ),
+        Col::TemperAcceptance => tempered(&|t| t.acceptance),
+        Col::TemperDistinct => tempered(&|t| t.distinct.map(|d| d as f64)),
     })
     .expect("the statistics table follows its schema")
 }

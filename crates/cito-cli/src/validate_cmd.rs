@@ -83,14 +83,18 @@ struct Plan {
     suite: Option<Suite>,
 }
 
-/// `<scenario>/<sampler>`, with `/guided` for a weighted case with that proposal.
+/// `<scenario>/<sampler>`, with `/guided` for a weighted case with that proposal and
+/// `/tempered` for a tempered one.
 fn default_case_name(
     scenario: &str,
     sampler: &cito_engine::SamplerInfo,
     proposal: cito_engine::Proposal,
+    tempered: bool,
 ) -> String {
     if sampler.interacting && proposal != cito_engine::Proposal::Bootstrap {
         format!("{scenario}/{}/{}", sampler.name, proposal.name())
+    } else if sampler.interacting && tempered {
+        format!("{scenario}/{}/tempered", sampler.name)
     } else {
         format!("{scenario}/{}", sampler.name)
     }
@@ -103,6 +107,13 @@ fn prepare(args: &ValidateArgs) -> Result<Plan> {
         spec.resampler = args.options.resampler;
         spec.proposal = args.options.proposal;
         spec.defensive = args.options.defensive;
+        spec.tempering = args.options.tempering();
+    };
+    // A suite case's `tempering` fraction, with the command line's sweeps and lag.
+    let case_tempering = |fraction: f64| cito_engine::Tempering {
+        fraction,
+        moves: args.options.tempering_moves,
+        lag: args.options.tempering_lag,
     };
     let mut alpha = args.alpha;
     let (cases, suite) = if let Some(path) = &args.suite {
@@ -120,6 +131,7 @@ fn prepare(args: &ValidateArgs) -> Result<Plan> {
                     &scenario.name,
                     c.sampler,
                     c.proposal.unwrap_or(args.options.proposal),
+                    c.tempering.is_some() || args.options.tempering.is_some(),
                 )
             });
             let paths = args.paths.or(c.paths).with_context(|| {
@@ -148,6 +160,13 @@ fn prepare(args: &ValidateArgs) -> Result<Plan> {
             if spec.proposal != cito_engine::Proposal::Guided {
                 spec.defensive = 0.0;
             }
+            // Tempering (the case's, else --tempering) applies to bootstrap cases only.
+            if let Some(f) = c.tempering {
+                spec.tempering = Some(case_tempering(f));
+            }
+            if spec.proposal != cito_engine::Proposal::Bootstrap {
+                spec.tempering = None;
+            }
             cases.push(Prepared { scenario, spec });
         }
         (cases, Some(suite))
@@ -163,7 +182,12 @@ fn prepare(args: &ValidateArgs) -> Result<Plan> {
         let seed = args.seed.context("--seed is required with a SCENARIO")?;
         let scenario = crate::load_scenario(path, args.engine.steps)?;
         let mut spec = CaseSpec::new(
-            default_case_name(&scenario.name, sampler, args.options.proposal),
+            default_case_name(
+                &scenario.name,
+                sampler,
+                args.options.proposal,
+                args.options.tempering.is_some(),
+            ),
             sampler,
             paths,
             seed,

@@ -43,6 +43,7 @@ pub mod ranks;
 pub mod registry;
 mod shard;
 mod summary;
+mod tempered;
 
 pub use across::{run_across, run_sampler_across};
 pub use cito_samplers::backward::Estimate;
@@ -61,7 +62,7 @@ pub use ranks::{OneRank, Ranks, ThreadRanks};
 pub use shard::{
     PartialRun, Shard, ShardPieces, ShardStats, merge_partials, run_shard, run_shard_collecting,
 };
-pub use summary::StepSummary;
+pub use summary::{StepSummary, TemperingStep};
 
 use cito_model::Model;
 use cito_samplers::SampleError;
@@ -89,6 +90,9 @@ pub struct RunConfig {
     /// The guided proposal: the defensive mixture's weight `β` of the bootstrap move,
     /// `0 ≤ β < 1` (0: the pure guided proposal; see `cito_samplers::weighted::guided`).
     pub defensive: f64,
+    /// Particle samplers: adaptive tempering with resample-move (`--tempering α`;
+    /// `None`: the step's factor at once). See `cito_samplers::weighted::tempered`.
+    pub tempering: Option<Tempering>,
     /// Stop at the first failed path instead of counting and dropping it.
     pub strict: bool,
     /// Closed-loop: draw `x₀ ~ N(x̂₀, P₀)` instead of starting at `x̂₀`.
@@ -121,6 +125,7 @@ impl RunConfig {
             resampler: Resampler::Systematic,
             proposal: Proposal::Bootstrap,
             defensive: 0.0,
+            tempering: None,
             strict: false,
             closed_loop_drawn: false,
             closed_loop_covariance: Covariance::PerPath,
@@ -158,8 +163,33 @@ impl RunConfig {
                 self.resample_threshold
             )));
         }
+        if let Some(t) = &self.tempering {
+            if !(t.fraction > 0.0 && t.fraction < 1.0) {
+                return Err(SampleError::TemperingFraction(t.fraction).into());
+            }
+            if t.lag == 0 {
+                return Err(SampleError::TemperingLag.into());
+            }
+            if t.moves == 0 {
+                return Err(EngineError::Config(
+                    "--tempering-moves must be at least 1".into(),
+                ));
+            }
+        }
         Ok(())
     }
+}
+
+/// Adaptive tempering of a particle sampler's steps (`cito run --tempering α
+/// --tempering-moves M`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tempering {
+    /// The ESS fraction `α ∈ (0, 1)` each increment is chosen to keep.
+    pub fraction: f64,
+    /// Metropolis–Hastings sweeps after each intermediate resampling.
+    pub moves: usize,
+    /// The transitions each move reaches back over (1: the pair `(x_k, x_{k+1})`).
+    pub lag: usize,
 }
 
 /// The result of a run.

@@ -37,16 +37,16 @@ use cito_stats::resample::{
 use rayon::prelude::*;
 
 /// Buffers of the global resampling step, allocated once per run.
-struct Workspace {
+pub(crate) struct Workspace {
     w: Vec<f64>,
     cum: Vec<f64>,
     counts: Vec<u64>,
-    ancestors: Vec<u32>,
+    pub(crate) ancestors: Vec<u32>,
     /// Systematic scheme: the first output slot whose position reaches each
     /// particle's cumulative weight.
     first_slot: Vec<u32>,
     /// The blocks' spare state buffers while the resampled states are gathered.
-    spares: Vec<Vec<f64>>,
+    pub(crate) spares: Vec<Vec<f64>>,
 }
 
 /// The accumulators of one step, merged in block order.
@@ -128,6 +128,15 @@ pub(crate) fn run<M: Model, S: Sampler<M>, C: Collector>(
         .collect();
     let both = (moments_of(model, sampler.info(), cfg), collector);
     let systematic = cfg.resampler == Resampler::Systematic;
+    let tempering = cfg.tempering.is_some();
+    if tempering && sampler.tempering(&blocks[0]).is_none() {
+        return Err(EngineError::Config(format!(
+            "--tempering: the {} sampler with this proposal does not temper \
+             (tempering is an option of the bootstrap proposal)",
+            sampler.info().name
+        )));
+    }
+    let mut tau = crate::tempered::initial_scale(m);
     let mut ws = Workspace {
         w: vec![0.0; if systematic { 0 } else { n_total }],
         cum: vec![0.0; if systematic { 0 } else { n_total }],
@@ -140,7 +149,7 @@ pub(crate) fn run<M: Model, S: Sampler<M>, C: Collector>(
             }
         ],
         ancestors: vec![0; n_total],
-        first_slot: vec![0; if systematic { n_total } else { 0 }],
+        first_slot: vec![0; if systematic || tempering { n_total } else { 0 }],
         spares: Vec::with_capacity(ranges.len()),
     };
 
@@ -179,14 +188,40 @@ pub(crate) fn run<M: Model, S: Sampler<M>, C: Collector>(
             both.observe(&mut acc, k + 1, &sampler.report(b, k + 1));
             Ok(acc)
         };
-        let parts = step_all(sampler, &mut blocks, pending, &mut ws.spares, step_block);
-        let (s, c) = merge_in_order(&both, parts?, k + 1);
+        let mut tempered = None;
+        let parts = match &cfg.tempering {
+            None => step_all(sampler, &mut blocks, pending, &mut ws.spares, step_block)?,
+            Some(t) => {
+                let propose = |b: &mut S::Block| sampler.step(model, b, k, cfg.strict);
+                step_all(sampler, &mut blocks, pending, &mut ws.spares, propose)?;
+                let run = crate::tempered::StepRun {
+                    model,
+                    sampler,
+                    cfg,
+                    tempering: t,
+                    k,
+                    ranges: &ranges,
+                    m,
+                };
+                tempered = Some(run.temper(&mut blocks, &mut ws, &mut tau, origins.as_mut())?);
+                blocks
+                    .par_iter()
+                    .map(|b| {
+                        let mut acc = both.empty(k + 1);
+                        both.observe(&mut acc, k + 1, &sampler.report(b, k + 1));
+                        acc
+                    })
+                    .collect()
+            }
+        };
+        let (s, c) = merge_in_order(&both, parts, k + 1);
         progress.advance(cfg.paths);
         if s.x.count() == 0 {
             return Err(EngineError::AllKilled { step: k + 1 });
         }
-        let (log_out, resample, summary) =
+        let (log_out, resample, mut summary) =
             step_summary(&s, cfg, k + 1, spec.time(k + 1), &mut log_z);
+        summary.tempering = tempered;
         let t = spec.time(k + 1);
         summaries.push(summary);
         collected.push(c);
@@ -206,7 +241,8 @@ pub(crate) fn run<M: Model, S: Sampler<M>, C: Collector>(
             o.restart();
         }
         pending = if resample {
-            resample_global(sampler, &mut blocks, cfg, k + 1, &ranges, &mut ws, m);
+            let draw = Draw::after_step(cfg, k + 1);
+            resample_global(sampler, &mut blocks, cfg, draw, &ranges, &mut ws, m);
             if let Some(o) = &mut origins {
                 o.resampled(&ws.ancestors);
             }
@@ -291,13 +327,36 @@ pub(crate) enum Pending {
     Install,
 }
 
+/// Where a resampling's draws come from: its scheme and the streams
+/// `(seed, domain, (key << 32) | index)`, the one uniform of the systematic and
+/// stratified schemes at `index = uniform_index`, the per-block streams at the block.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Draw {
+    pub(crate) scheme: Resampler,
+    pub(crate) domain: u64,
+    pub(crate) key: u64,
+    pub(crate) uniform_index: u64,
+}
+
+impl Draw {
+    /// The resampling after the statistics of step `k` (the run's scheme).
+    fn after_step(cfg: &RunConfig, k: usize) -> Self {
+        Draw {
+            scheme: cfg.resampler,
+            domain: DOMAIN_RESAMPLE,
+            key: k as u64,
+            uniform_index: u32::MAX as u64,
+        }
+    }
+}
+
 /// Resamples all particles: gathers the states of the ancestors into the blocks'
 /// spare buffers (left in `ws.spares`, in block order, for [`Particles::install`]).
-fn resample_global<M: Model, S: Sampler<M>>(
+pub(crate) fn resample_global<M: Model, S: Sampler<M>>(
     sampler: &S,
     blocks: &mut [S::Block],
     cfg: &RunConfig,
-    step: usize,
+    draw: Draw,
     ranges: &[BlockRange],
     ws: &mut Workspace,
     m: usize,
@@ -310,7 +369,10 @@ fn resample_global<M: Model, S: Sampler<M>>(
             .iter_mut()
             .map(|blk| particles(sampler, blk).take_spare()),
     );
-    let blocks: Vec<BlockReport<'_>> = blocks.iter().map(|b| sampler.report(b, step)).collect();
+    let blocks: Vec<BlockReport<'_>> = blocks
+        .iter()
+        .map(|b| sampler.report(b, draw.key as usize))
+        .collect();
     let blocks = &blocks[..];
     // Linear weights relative to the global maximum, from each block's linear weights
     // (relative to its own maximum) and one factor per block: no `exp` per particle.
@@ -325,11 +387,10 @@ fn resample_global<M: Model, S: Sampler<M>>(
             (lmax - gmax).exp()
         }
     };
-    let stream =
-        |index: u64| scalar_stream(cfg.seed, DOMAIN_RESAMPLE, ((step as u64) << 32) | index);
+    let stream = |index: u64| scalar_stream(cfg.seed, draw.domain, (draw.key << 32) | index);
     let n_total = ws.ancestors.len();
-    if cfg.resampler == Resampler::Systematic {
-        let u = uniform01(&mut stream(u32::MAX as u64));
+    if draw.scheme == Resampler::Systematic {
+        let u = uniform01(&mut stream(draw.uniform_index));
         systematic(blocks, ranges, ws, m, b, factor, u);
         return;
     }
@@ -343,7 +404,7 @@ fn resample_global<M: Model, S: Sampler<M>>(
                 *w = l * f;
             }
         });
-    match cfg.resampler {
+    match draw.scheme {
         Resampler::Residual => {
             let totals: Vec<f64> =
                 ws.w.par_chunks(b)
@@ -390,7 +451,7 @@ fn resample_global<M: Model, S: Sampler<M>>(
                 .par_chunks_mut(b)
                 .zip(offs)
                 .for_each(|(c, o)| apply_offset(c, o));
-            let u = uniform01(&mut stream(u32::MAX as u64));
+            let u = uniform01(&mut stream(draw.uniform_index));
             let cum = &ws.cum;
             ws.ancestors
                 .par_chunks_mut(b)
@@ -504,7 +565,7 @@ fn systematic(
 /// `x[c * n + j] = ` coordinate `c` of particle `anc[j]` for non-decreasing ancestors:
 /// the slots are taken in runs that come from one old block, each run a plain
 /// indexed copy per coordinate.
-fn gather_sorted(
+pub(crate) fn gather_sorted(
     x: &mut [f64],
     n: usize,
     m: usize,

@@ -7,6 +7,7 @@ use cito_model::Model;
 use cito_samplers::closed_loop::ClosedLoop;
 use cito_samplers::free::Free;
 use cito_samplers::weighted::guided::Guided;
+use cito_samplers::weighted::tempered::AdaptiveTempering;
 use cito_samplers::weighted::{Proposal, Weighted};
 use cito_samplers::{SamplerInfo, closed_loop, free, weighted};
 
@@ -63,7 +64,17 @@ pub(crate) fn dispatch<M: Model, J: SamplerJob<M>>(
                     cfg.defensive
                 )));
             }
-            Proposal::Bootstrap => job.with(&Weighted),
+            Proposal::Bootstrap => match &cfg.tempering {
+                None => job.with(&Weighted),
+                Some(t) => job.with(&AdaptiveTempering::new(model, t.fraction, t.lag)?),
+            },
+            Proposal::Guided if cfg.tempering.is_some() => {
+                return Err(EngineError::Config(
+                    "--tempering with --proposal guided: adaptive tempering is an option of \
+                     the bootstrap proposal"
+                        .into(),
+                ));
+            }
             Proposal::Guided => job.with(&Guided::new(model)?.with_defensive(cfg.defensive)?),
         },
         "closed-loop" => job.with(&ClosedLoop::with_covariance(
@@ -128,6 +139,12 @@ pub fn options_metadata(cfg: &RunConfig) -> Vec<(String, String)> {
         // Likewise only with a mixture, so pure guided files keep their bytes.
         if cfg.proposal == Proposal::Guided && cfg.defensive > 0.0 {
             meta.push(("cito.proposal_defensive".into(), cfg.defensive.to_string()));
+        }
+        // Likewise only with tempering, so untempered files keep their bytes.
+        if let Some(t) = &cfg.tempering {
+            meta.push(("cito.tempering".into(), t.fraction.to_string()));
+            meta.push(("cito.tempering_moves".into(), t.moves.to_string()));
+            meta.push(("cito.tempering_lag".into(), t.lag.to_string()));
         }
         meta
     } else if info.name == closed_loop::INFO.name {

@@ -42,6 +42,21 @@ pub struct StepSummary {
     pub u_cov: Option<Vec<f64>>,
     /// Closed-loop: its variances, as [`var`](Self::var) is to `cov`.
     pub u_var: Option<Vec<f64>>,
+    /// Weighted with `--tempering`: how the step was tempered (`None` otherwise).
+    pub tempering: Option<TemperingStep>,
+}
+
+/// How one step of a tempered run went (`cito run --tempering`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TemperingStep {
+    /// The increments `Δλ` the step's factor was split into (1: at once).
+    pub increments: u64,
+    /// Accepted moves over proposed moves of the step's sweeps (`None` without a
+    /// move: a step of one increment).
+    pub acceptance: Option<f64>,
+    /// The fewest distinct ancestors of the step's resamplings between increments
+    /// (`None` without one).
+    pub distinct: Option<u64>,
 }
 
 fn finite(v: Option<Vec<f64>>) -> Option<Vec<f64>> {
@@ -96,6 +111,7 @@ impl StepSummary {
             u_mean,
             u_cov,
             u_var,
+            tempering: None,
         }
     }
 }

@@ -322,6 +322,14 @@ pub mod meta {
     pub const PROPOSAL_FALLBACKS: &str = "cito.proposal_fallbacks";
     /// The guided proposal's defensive mixture weight `β` (written only when `β > 0`).
     pub const PROPOSAL_DEFENSIVE: &str = "cito.proposal_defensive";
+    /// Weighted, `--tempering α`: the ESS fraction each tempering increment keeps
+    /// (absent without tempering).
+    pub const TEMPERING: &str = "cito.tempering";
+    /// Weighted, with tempering: the Metropolis–Hastings sweeps after each resampling
+    /// between increments.
+    pub const TEMPERING_MOVES: &str = "cito.tempering_moves";
+    /// Weighted, with tempering: the transitions each move reaches back over.
+    pub const TEMPERING_LAG: &str = "cito.tempering_lag";
     /// `cito run --stats`: the second moments of the states the run kept, `full`
     /// (every `cov_<a>_<b>`), `diag` (only `cov_<a>_<a>`) or `mean` (no `cov_`
     /// column); see [`super::ensemble::Stats`]. Written only when it is not `full`
@@ -608,6 +616,13 @@ pub mod ensemble {
     pub const U_COV_PREFIX: &str = "u_cov_";
     /// The quantile levels, in percent, of the `q<level>_<a>` columns.
     pub const QUANTILE_LEVELS: [u32; 5] = [5, 25, 50, 75, 95];
+    /// Tempered runs: the increments the step's factor was split into.
+    pub const TEMPER_INCREMENTS: &str = "temper_increments";
+    /// Tempered runs: the acceptance rate of the step's moves (null without a move).
+    pub const TEMPER_ACCEPTANCE: &str = "temper_acceptance";
+    /// Tempered runs: the fewest distinct ancestors of the step's resamplings between
+    /// increments (null without one).
+    pub const TEMPER_DISTINCT: &str = "temper_distinct";
 
     /// The metadata keys, in order (`resampler` and `resample_threshold` for a
     /// weighted run, `proposal` and `proposal_fallbacks` for a guided one,
@@ -634,6 +649,9 @@ pub mod ensemble {
         super::meta::RESAMPLE_THRESHOLD,
         super::meta::PROPOSAL,
         super::meta::PROPOSAL_DEFENSIVE,
+        super::meta::TEMPERING,
+        super::meta::TEMPERING_MOVES,
+        super::meta::TEMPERING_LAG,
         super::meta::CLOSED_LOOP_START,
         super::meta::CLOSED_LOOP_COVARIANCE,
         super::meta::STATS,
@@ -694,6 +712,24 @@ pub mod ensemble {
         UCov(usize, usize),
         /// `q<level>_<a>`: `Quantile(level index, state index)`.
         Quantile(usize, usize),
+        /// `temper_increments`.
+        TemperIncrements,
+        /// `temper_acceptance`.
+        TemperAcceptance,
+        /// `temper_distinct`.
+        TemperDistinct,
+    }
+
+    /// The columns of a tempered run (`--tempering`), after all others: the
+    /// UInt64 `temper_increments`, and the nullable Float64 `temper_acceptance` and
+    /// `temper_distinct` (a count, Float64 so that a step without a resampling can be
+    /// null).
+    pub fn tempering_columns() -> Vec<ColumnSpec<Col>> {
+        vec![
+            ColumnSpec::u64(TEMPER_INCREMENTS, Col::TemperIncrements),
+            ColumnSpec::opt_f64(TEMPER_ACCEPTANCE, Col::TemperAcceptance),
+            ColumnSpec::opt_f64(TEMPER_DISTINCT, Col::TemperDistinct),
+        ]
     }
 
     /// The columns, in order, for these state and control names, of a run with full
@@ -1089,6 +1125,9 @@ pub mod paths {
         super::meta::RESAMPLE_THRESHOLD,
         super::meta::PROPOSAL,
         super::meta::PROPOSAL_DEFENSIVE,
+        super::meta::TEMPERING,
+        super::meta::TEMPERING_MOVES,
+        super::meta::TEMPERING_LAG,
         super::meta::CLOSED_LOOP_START,
         super::meta::CLOSED_LOOP_COVARIANCE,
         super::meta::STATS,

@@ -110,8 +110,8 @@ pub use block::PathBlock;
 pub use math::box_muller;
 pub use normals::{BlockNormals, PathNormals};
 pub use stream::{
-    DOMAIN_AUX, DOMAIN_EXPECT, DOMAIN_INITIAL, DOMAIN_MIXTURE, DOMAIN_PATHS, DOMAIN_RESAMPLE,
-    scalar_stream, splitmix64, stream_state,
+    DOMAIN_AUX, DOMAIN_EXPECT, DOMAIN_INITIAL, DOMAIN_MIXTURE, DOMAIN_MOVES, DOMAIN_PATHS,
+    DOMAIN_RESAMPLE, DOMAIN_TEMPER, scalar_stream, splitmix64, stream_state,
 };
 
 /// SIMD width of [`BlockNormals`]: paths per group of xoshiro256++ states.

@@ -20,6 +20,12 @@ pub const DOMAIN_EXPECT: u64 = 4;
 /// Domain tag of the guided proposal's defensive-mixture uniforms (index = global path
 /// id, i.e. the particle's slot).
 pub const DOMAIN_MIXTURE: u64 = 5;
+/// Domain tag of the tempered weighted sampler's move draws (index = global path id,
+/// i.e. the particle's slot).
+pub const DOMAIN_MOVES: u64 = 6;
+/// Domain tag of the resampling uniforms between tempering increments (index =
+/// `(step << 32) | increment`).
+pub const DOMAIN_TEMPER: u64 = 7;
 
 /// The SplitMix64 increment (the 64-bit golden ratio).
 const GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;

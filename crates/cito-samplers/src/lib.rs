@@ -34,7 +34,9 @@ mod sampler;
 pub mod weighted;
 
 pub use em::Start;
-pub use sampler::{BlockReport, Particles, Reference, Sampler, SamplerInfo, Weights};
+pub use sampler::{
+    BlockReport, Particles, Reference, Sampler, SamplerInfo, Sweep, Tempered, Weights,
+};
 
 /// A contiguous range of paths `[first_path, first_path + n)` of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -98,6 +100,20 @@ pub enum SampleError {
     /// The defensive mixture weight of the guided proposal is not in `[0, 1)`.
     #[error("--defensive {0}: the defensive mixture weight must be at least 0 and below 1")]
     DefensiveWeight(f64),
+    /// The engine asked a sampler that does not temper for tempering moves.
+    #[error("the {0} sampler does not temper its particles (--tempering)")]
+    NotTempered(&'static str),
+    /// Adaptive tempering was asked of a model without a potential.
+    #[error(
+        "--tempering needs a potential to temper: without one the weighted distribution is the free process"
+    )]
+    NothingToTemper,
+    /// The tempering ESS fraction is not in `(0, 1)`.
+    #[error("--tempering {0}: the ESS fraction must be above 0 and below 1")]
+    TemperingFraction(f64),
+    /// The tempering moves' window has no transition.
+    #[error("--tempering-lag 0: the moves' window needs at least one transition")]
+    TemperingLag,
 }
 
 /// `ln(eᵃ + eᵇ)`, exact for `−∞` arguments.

@@ -175,6 +175,71 @@ pub trait Sampler<M: Model>: Sync {
     fn particles_mut<'a>(&self, _block: &'a mut Self::Block) -> Option<&'a mut dyn Particles> {
         None
     }
+
+    /// Tempered particle systems (`--tempering`): the engine's view of the block for
+    /// the choice of the increments and the gather of the moves' history. Every other
+    /// sampler keeps the default `None`, and the engine refuses to temper it.
+    fn tempering<'a>(&self, _block: &'a Self::Block) -> Option<&'a dyn Tempered> {
+        None
+    }
+
+    /// [`tempering`](Self::tempering), mutable.
+    fn tempering_mut<'a>(&self, _block: &'a mut Self::Block) -> Option<&'a mut dyn Tempered> {
+        None
+    }
+
+    /// Tempered particle systems: one sweep of Metropolis–Hastings moves over the
+    /// block that leaves the tempered target of `sweep` invariant; returns the
+    /// accepted and the proposed moves. Only called on blocks for which
+    /// [`tempering_mut`](Self::tempering_mut) is `Some`.
+    fn rejuvenate(
+        &self,
+        _model: &M,
+        _block: &mut Self::Block,
+        _sweep: &Sweep<'_>,
+    ) -> Result<(u64, u64), crate::SampleError> {
+        Err(crate::SampleError::NotTempered(self.info().name))
+    }
+}
+
+/// One sweep of a tempered particle system's moves (see [`Sampler::rejuvenate`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Sweep<'a> {
+    /// The step `k → k + 1` being tempered.
+    pub k: usize,
+    /// The temperature `λ ∈ (0, 1)` reached: the target weights the step's factor
+    /// `exp(−V(t_{k+1}) Δt)` to the power `λ`.
+    pub lambda: f64,
+    /// The moves' scale `τ` (adapted by the engine from the acceptance rate).
+    pub tau: f64,
+    /// The spread (standard deviation over the particles) of each coordinate of the
+    /// earlier state of the moved pair.
+    pub spread: &'a [f64],
+}
+
+/// What the engine's adaptive tempering does to a block of tempered particles: the
+/// step's factor `exp(−V Δt)` is applied in increments `exp(−Δλ V Δt)`, and between
+/// increments the particles are resampled (states through [`Particles`], the moves'
+/// history through [`history`](Self::history)) and moved.
+pub trait Tempered: Send + Sync {
+    /// `(max, Σ e^{ℓᵢ − max}, Σ e^{2(ℓᵢ − max)})` of the log-weights after an
+    /// increment `delta`, `ℓᵢ = log wᵢ − delta · Vᵢ Δt` (`max = −∞` and zero sums when
+    /// every weight would be zero): the engine merges them into the ESS.
+    fn ess_parts(&self, delta: f64) -> [f64; 3];
+    /// Applies the increment `delta` to the log-weights (and recomputes the linear
+    /// weights); `log_ratio_before` is `Σ ln Ẑ` of the step's earlier increments,
+    /// so that the step's `ln Ẑ_k` spans them all.
+    fn temper(&mut self, delta: f64, log_ratio_before: f64);
+    /// The moves' history of every particle: `columns` values per particle,
+    /// coordinate-major (`h[c * n + i]`), returned as `(columns, h)`.
+    fn history(&self) -> (usize, &[f64]);
+    /// The spare history buffer to gather the resampled history into.
+    fn take_history_spare(&mut self) -> Vec<f64>;
+    /// The gathered history becomes the particles' (the old buffer the spare).
+    fn install_history(&mut self, h: Vec<f64>);
+    /// `(Σ yᵢ, Σ yᵢ²)` per coordinate of the earlier state `y` of each particle's
+    /// moved pair, `2 m` values, for the moves' spread.
+    fn spread_parts(&self) -> Vec<f64>;
 }
 
 /// What the engine's global resampling does to a block of weighted particles.

@@ -21,6 +21,7 @@
 //! rather than recomputed.
 
 pub mod guided;
+pub mod tempered;
 
 use crate::em::{euler_maruyama, initial_block, noise_factor, refresh_noise_factor};
 use crate::kernels::{exp_nonpos, inclusive_prefix, max_and_dead, reweight_max};

@@ -57,6 +57,8 @@ pub struct CaseSpec {
     pub proposal: cito_engine::Proposal,
     /// Weighted, guided: the defensive mixture's weight (the target is the same).
     pub defensive: f64,
+    /// Weighted, bootstrap: adaptive tempering (the target is the same).
+    pub tempering: Option<cito_engine::Tempering>,
 }
 
 impl CaseSpec {
@@ -85,6 +87,7 @@ impl CaseSpec {
             resampler: d.resampler,
             proposal: d.proposal,
             defensive: d.defensive,
+            tempering: d.tempering,
         }
     }
 
@@ -110,6 +113,7 @@ impl CaseSpec {
             resampler: self.resampler,
             proposal: self.proposal,
             defensive: self.defensive,
+            tempering: self.tempering,
             closed_loop_drawn: self.closed_loop_drawn,
             closed_loop_covariance: self.closed_loop_covariance,
             ..RunConfig::new(self.sampler, self.paths, seed)

@@ -21,6 +21,7 @@
 //! # expect_exact = true                  # test even where the reference is approximate
 //! # closed_loop_drawn = true             # closed-loop paths drawn from N(x̂₀, P₀)
 //! # proposal = "guided"                  # weighted: bootstrap (default) | guided
+//! # tempering = 0.9                      # weighted, bootstrap: adaptive tempering's ESS fraction
 //! ```
 //!
 //! Unknown keys are an error. Flags on the command line override the file.
@@ -68,6 +69,7 @@ struct RawCase {
     expect_exact: Option<bool>,
     closed_loop_drawn: Option<bool>,
     proposal: Option<String>,
+    tempering: Option<f64>,
 }
 
 /// One case of a suite, before its scenario is loaded.
@@ -97,6 +99,9 @@ pub struct SuiteCase {
     pub closed_loop_drawn: bool,
     /// Weighted: the proposal (`None`: the command line's, by default bootstrap).
     pub proposal: Option<cito_engine::Proposal>,
+    /// Weighted, bootstrap: adaptive tempering's ESS fraction (`None`: the command
+    /// line's `--tempering`, by default none).
+    pub tempering: Option<f64>,
 }
 
 /// A parsed suite.
@@ -175,6 +180,7 @@ impl Suite {
                 expect_exact: c.expect_exact.unwrap_or(false),
                 closed_loop_drawn: c.closed_loop_drawn.unwrap_or(false),
                 proposal,
+                tempering: c.tempering,
             });
         }
         let name = raw.name.unwrap_or_else(|| {
