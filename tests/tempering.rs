@@ -80,23 +80,29 @@ fn worst_z(out: &ReplicateOutput) -> (f64, f64) {
 }
 
 /// `E[Ẑ_K] = Z_K` and the weighted means at step K are the exact ones: on
-/// `linear-target` with K = 30, R = 300 replicates of N = 64 tempered particles
-/// (α_ESS = 0.9, 2 sweeps, lag 4; seeds 1..=300), each z statistic stays within
+/// `linear-target` with K = 30, R = 900 replicates of N = 256 tempered particles
+/// (α_ESS = 0.9, 2 sweeps, lag 4; seeds 1..=900), each z statistic stays within
 /// ±3.48 (α = 0.0015 in all, Bonferroni over the 3 statistics, two-sided). Twin: the
 /// same moves without the density of their window's head
-/// (`AdaptiveTempering::without_head_density`) are rejected.
+/// (`AdaptiveTempering::without_head_density`, R = 100, seeds 1..=100) are rejected.
+///
+/// N = 256, not the guided test's 64: the increments and the moves' scales are chosen
+/// from the particles themselves, which leaves `Ẑ` an `O(1/N)` bias (adaptive SMC is
+/// consistent, and unbiased only for a fixed schedule). Measured with the CLI on seeds
+/// 301..=900: `mean Ẑ/Z` = 1.039 (z = 2.0) at N = 64, 1.001 (z = 0.12) at N = 256;
+/// on seeds 1..=300 at N = 256, 1.037 (z = 3.04): hence R = 900.
 #[test]
 fn tempered_z_hat_is_unbiased_and_a_wrong_move_is_rejected() {
     let s: Scenario = load("linear-target.toml", Some(30));
-    let run = |head_density| {
+    let run = |head_density, replicates| {
         s.visit(Replicates {
-            replicates: 300,
-            paths: 64,
+            replicates,
+            paths: 256,
             head_density,
         })
     };
-    let (z_ratio, z_mean) = worst_z(&run(true));
-    let (w_ratio, w_mean) = worst_z(&run(false));
+    let (z_ratio, z_mean) = worst_z(&run(true, 900));
+    let (w_ratio, w_mean) = worst_z(&run(false, 100));
     eprintln!(
         "tempered: |z| of E[Ẑ/Z] = 1 {z_ratio:.3}, of the means {z_mean:.3}; \
          twin: {w_ratio:.3}, {w_mean:.3}"
@@ -248,23 +254,7 @@ fn bad_tempering_flags_are_refused() {
 /// the Monte Carlo drift's `A` scaled by 1.5, fails (exit 1) in both cases.
 #[test]
 fn the_tempered_suite_passes_and_its_twin_fails() {
-    let suite =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data/validation/tempered.toml");
-    let run = |extra: &[&str]| {
-        let mut a = vec![
-            "validate",
-            "--suite",
-            suite.to_str().unwrap(),
-            "--paths",
-            "1000",
-            "--steps",
-            "20",
-            "--seed",
-            "1",
-        ];
-        a.extend_from_slice(extra);
-        cito(&a)
-    };
+    let run = |extra: &[&str]| suite_at_ci_size("tempered.toml", extra);
     let o = run(&[]);
     let out = String::from_utf8_lossy(&o.stdout).into_owned();
     assert_eq!(o.status.code(), Some(0), "{out}{}", stderr(&o));

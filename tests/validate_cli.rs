@@ -4,12 +4,10 @@
 mod common;
 
 use common::{cito, scenario_path, stderr};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 fn suite(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("data/validation")
-        .join(name)
+    common::suite_path(name)
 }
 
 fn stdout(o: &std::process::Output) -> String {
@@ -112,20 +110,7 @@ fn exact_8d_suite_fails_on_a_wrong_model() {
 /// `cito validate --suite SUITE --paths 1000 --steps 20 --seed 1 EXTRA…`, the CI size
 /// of the exact suites.
 fn exact_suite(suite_file: &str, extra: &[&str]) -> std::process::Output {
-    let s = suite(suite_file);
-    let mut a = vec![
-        "validate",
-        "--suite",
-        s.to_str().unwrap(),
-        "--paths",
-        "1000",
-        "--steps",
-        "20",
-        "--seed",
-        "1",
-    ];
-    a.extend_from_slice(extra);
-    cito(&a)
+    common::suite_at_ci_size(suite_file, extra)
 }
 
 /// A single case with a report: α = 0.01, N = 2000, K = 40, every 4th step, seed 7.

@@ -48,3 +48,29 @@ pub fn f64_column(t: &cito::io::Table, name: &str) -> Vec<Option<f64>> {
         .unwrap()
         .to_vec()
 }
+
+/// `data/validation/<name>`.
+pub fn suite_path(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("data/validation")
+        .join(name)
+}
+
+/// `cito validate --suite data/validation/<file>` at CI size (`--paths 1000 --steps 20
+/// --seed 1`), with `extra` flags.
+pub fn suite_at_ci_size(file: &str, extra: &[&str]) -> Output {
+    let s = suite_path(file);
+    let mut a = vec![
+        "validate",
+        "--suite",
+        s.to_str().unwrap(),
+        "--paths",
+        "1000",
+        "--steps",
+        "20",
+        "--seed",
+        "1",
+    ];
+    a.extend_from_slice(extra);
+    cito(&a)
+}

@@ -136,7 +136,7 @@ pub(crate) fn run<M: Model, S: Sampler<M>, C: Collector>(
             sampler.info().name
         )));
     }
-    let mut tau = crate::tempered::initial_scale(m);
+    let mut scales = crate::tempered::MoveScales::initial(m);
     let mut ws = Workspace {
         w: vec![0.0; if systematic { 0 } else { n_total }],
         cum: vec![0.0; if systematic { 0 } else { n_total }],
@@ -182,11 +182,14 @@ pub(crate) fn run<M: Model, S: Sampler<M>, C: Collector>(
     // own): the normalisation of the log-weights, or the resampled states.
     let mut pending = Pending::None;
     for k in 0..steps {
-        let step_block = |b: &mut S::Block| {
-            sampler.step(model, b, k, cfg.strict)?;
+        let observe = |b: &S::Block| {
             let mut acc = both.empty(k + 1);
             both.observe(&mut acc, k + 1, &sampler.report(b, k + 1));
-            Ok(acc)
+            acc
+        };
+        let step_block = |b: &mut S::Block| {
+            sampler.step(model, b, k, cfg.strict)?;
+            Ok(observe(b))
         };
         let mut tempered = None;
         let parts = match &cfg.tempering {
@@ -203,15 +206,8 @@ pub(crate) fn run<M: Model, S: Sampler<M>, C: Collector>(
                     ranges: &ranges,
                     m,
                 };
-                tempered = Some(run.temper(&mut blocks, &mut ws, &mut tau, origins.as_mut())?);
-                blocks
-                    .par_iter()
-                    .map(|b| {
-                        let mut acc = both.empty(k + 1);
-                        both.observe(&mut acc, k + 1, &sampler.report(b, k + 1));
-                        acc
-                    })
-                    .collect()
+                tempered = Some(run.temper(&mut blocks, &mut ws, &mut scales, origins.as_mut())?);
+                blocks.par_iter().map(observe).collect()
             }
         };
         let (s, c) = merge_in_order(&both, parts, k + 1);
@@ -565,7 +561,7 @@ fn systematic(
 /// `x[c * n + j] = ` coordinate `c` of particle `anc[j]` for non-decreasing ancestors:
 /// the slots are taken in runs that come from one old block, each run a plain
 /// indexed copy per coordinate.
-pub(crate) fn gather_sorted(
+fn gather_sorted(
     x: &mut [f64],
     n: usize,
     m: usize,

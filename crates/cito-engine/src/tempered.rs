@@ -26,10 +26,25 @@ use cito_samplers::{BlockRange, Sampler, Sweep, Tempered};
 use cito_stats::Resampler;
 use rayon::prelude::*;
 
-/// The moves' scale `τ` of a run's first sweep: the random walk's `2.38/√d` for the
-/// `d = 2m` coordinates of the moved pair.
-pub(crate) fn initial_scale(m: usize) -> f64 {
-    2.38 / ((2 * m) as f64).sqrt()
+/// The scales of the two kinds of sweep, adapted from their own acceptance rates and
+/// carried from step to step.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct MoveScales {
+    /// The head's random-walk scale `τ`, in units of the particles' spread.
+    head: f64,
+    /// The noises' Crank–Nicolson weight `β`.
+    noise: f64,
+}
+
+impl MoveScales {
+    /// A run's first scales: the random walk's `2.38/√m` for the `m` coordinates of
+    /// the head, and `β = 0.5`.
+    pub(crate) fn initial(m: usize) -> Self {
+        MoveScales {
+            head: 2.38 / (m as f64).sqrt(),
+            noise: 0.5,
+        }
+    }
 }
 
 /// Bisection steps for `Δλ` (the interval shrinks to `2⁻⁵⁰` of the rest of the step).
@@ -38,8 +53,9 @@ const BISECTIONS: usize = 50;
 /// Increments per step before the run stops with an error.
 const MAX_INCREMENTS: u64 = 100_000;
 
-/// `τ` is kept within these bounds by the adaptation.
-const TAU_RANGE: (f64, f64) = (1e-4, 4.0);
+/// The head's scale `τ` and the noises' weight `β` are kept within these bounds.
+const HEAD_RANGE: (f64, f64) = (1e-4, 4.0);
+const NOISE_RANGE: (f64, f64) = (1e-4, 0.99);
 
 /// One step's tempering: the run and the step.
 pub(crate) struct StepRun<'a, M: Model, S: Sampler<M>> {
@@ -76,12 +92,12 @@ struct Tally {
 
 impl<M: Model, S: Sampler<M>> StepRun<'_, M, S> {
     /// Tempers step `k` of `blocks` (their proposals made, their log-weights those
-    /// the step came with); `tau` carries the moves' scale from step to step.
+    /// the step came with); `scales` carries the moves' scales from step to step.
     pub(crate) fn temper(
         &self,
         blocks: &mut [S::Block],
         ws: &mut Workspace,
-        tau: &mut f64,
+        scales: &mut MoveScales,
         mut origins: Option<&mut Origins>,
     ) -> Result<TemperingStep, EngineError> {
         let target = self.tempering.fraction * self.cfg.paths as f64;
@@ -91,7 +107,14 @@ impl<M: Model, S: Sampler<M>> StepRun<'_, M, S> {
             let rest = 1.0 - lambda;
             if self.ess_and_log_sum(blocks, 0.0).0 < target {
                 // The weights the step came with are already below α N.
-                self.resample_move(blocks, ws, lambda, tau, &mut tally, origins.as_deref_mut())?;
+                self.resample_move(
+                    blocks,
+                    ws,
+                    lambda,
+                    scales,
+                    &mut tally,
+                    origins.as_deref_mut(),
+                )?;
             }
             let delta = if self.ess_and_log_sum(blocks, rest).0 >= target {
                 rest
@@ -121,7 +144,14 @@ impl<M: Model, S: Sampler<M>> StepRun<'_, M, S> {
             }
             lambda += delta;
             before += log_out - log_in;
-            self.resample_move(blocks, ws, lambda, tau, &mut tally, origins.as_deref_mut())?;
+            self.resample_move(
+                blocks,
+                ws,
+                lambda,
+                scales,
+                &mut tally,
+                origins.as_deref_mut(),
+            )?;
         }
         Ok(TemperingStep {
             increments,
@@ -169,13 +199,14 @@ impl<M: Model, S: Sampler<M>> StepRun<'_, M, S> {
     }
 
     /// Resamples every particle with its history, then moves them by the sweeps at
-    /// temperature `lambda`, adapting `tau` after each sweep.
+    /// temperature `lambda`: sweeps of head moves and of noise moves in turn (starting
+    /// with the head), each kind's scale adapted after each of its sweeps.
     fn resample_move(
         &self,
         blocks: &mut [S::Block],
         ws: &mut Workspace,
         lambda: f64,
-        tau: &mut f64,
+        scales: &mut MoveScales,
         tally: &mut Tally,
         origins: Option<&mut Origins>,
     ) -> Result<(), EngineError> {
@@ -234,11 +265,13 @@ impl<M: Model, S: Sampler<M>> StepRun<'_, M, S> {
                 (sums[m + c] / n - mean * mean).max(0.0).sqrt()
             })
             .collect();
-        for _ in 0..self.tempering.moves {
+        for s in 0..self.tempering.moves {
+            let head = s % 2 == 0;
             let sweep = Sweep {
                 k: self.k,
                 lambda,
-                tau: *tau,
+                head_scale: if head { scales.head } else { 0.0 },
+                noise_beta: if head { 0.0 } else { scales.noise },
                 spread: &spread,
             };
             let counts: Vec<(u64, u64)> = blocks
@@ -249,23 +282,27 @@ impl<M: Model, S: Sampler<M>> StepRun<'_, M, S> {
             tally.accepted += a;
             tally.proposed += p;
             let rate = if p > 0 { a as f64 / p as f64 } else { 0.0 };
-            *tau = adapt(*tau, rate);
+            if head {
+                scales.head = adapt(scales.head, rate, HEAD_RANGE);
+            } else {
+                scales.noise = adapt(scales.noise, rate, NOISE_RANGE);
+            }
         }
         Ok(())
     }
 }
 
 /// The next sweep's scale from this sweep's acceptance rate: halved below 15 %,
-/// × 1.5 above 45 % (the random walk's efficient range), within [`TAU_RANGE`].
-fn adapt(tau: f64, rate: f64) -> f64 {
+/// × 1.5 above 45 % (the random walk's efficient range), within `range`.
+fn adapt(scale: f64, rate: f64, range: (f64, f64)) -> f64 {
     let t = if rate < 0.15 {
-        tau * 0.5
+        scale * 0.5
     } else if rate > 0.45 {
-        tau * 1.5
+        scale * 1.5
     } else {
-        tau
+        scale
     };
-    t.clamp(TAU_RANGE.0, TAU_RANGE.1)
+    t.clamp(range.0, range.1)
 }
 
 /// The history of output block `r` from its ancestors (global indices into the old

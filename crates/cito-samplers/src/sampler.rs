@@ -210,8 +210,12 @@ pub struct Sweep<'a> {
     /// The temperature `λ ∈ (0, 1)` reached: the target weights the step's factor
     /// `exp(−V(t_{k+1}) Δt)` to the power `λ`.
     pub lambda: f64,
-    /// The moves' scale `τ` (adapted by the engine from the acceptance rate).
-    pub tau: f64,
+    /// The scale `τ` of the random walk of the window's head, in units of the
+    /// particles' spread (0: the head stays).
+    pub head_scale: f64,
+    /// The Crank–Nicolson weight `β ∈ [0, 1)` of the fresh noise in the window's
+    /// noises, `η' = √(1 − β²) η + β B ξ` (0: the noises stay).
+    pub noise_beta: f64,
     /// The spread (standard deviation over the particles) of each coordinate of the
     /// earlier state of the moved pair.
     pub spread: &'a [f64],

@@ -353,3 +353,20 @@ impl WeightedBlock {
         self.m
     }
 }
+
+/// Solves `L z = d` by forward substitution (`L` lower triangular `m × m`, `d_r` given
+/// by `d(r)`) into `z`, returning `|z|²` (the guided and the tempered moves' densities).
+#[inline(always)]
+fn solve_lower(l: &[f64], m: usize, d: impl Fn(usize) -> f64, z: &mut [f64]) -> f64 {
+    let mut zz = 0.0;
+    for r in 0..m {
+        let mut acc = d(r);
+        for c in 0..r {
+            acc -= l[r * m + c] * z[c];
+        }
+        let v = acc / l[r * m + r];
+        z[r] = v;
+        zz += v * v;
+    }
+    zz
+}

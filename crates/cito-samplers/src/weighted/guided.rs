@@ -39,7 +39,7 @@
 //! evaluated at the drawn `x'`. `β = 0` is the pure guided proposal, bit for bit
 //! (no uniform is drawn).
 
-use super::WeightedBlock;
+use super::{WeightedBlock, solve_lower};
 use crate::closed_loop::general::{Scratch, update_at_prediction};
 use crate::em::refresh_noise_factor;
 use crate::kernels::{Dims, Dynamic, Fixed, cholesky_in_place, max_and_dead};
@@ -372,23 +372,6 @@ fn defensive_ratio(r: f64, beta: f64) -> f64 {
 /// A uniform on `[0, 1)` from a 64-bit word (its top 53 bits).
 fn uniform(word: u64) -> f64 {
     (word >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-}
-
-/// Solves `L z = d` by forward substitution (`L` lower triangular `m × m`, `d_r` given
-/// by `d(r)`) into `z`, returning `|z|²`.
-#[inline(always)]
-fn solve_lower(l: &[f64], m: usize, d: impl Fn(usize) -> f64, z: &mut [f64]) -> f64 {
-    let mut zz = 0.0;
-    for r in 0..m {
-        let mut acc = d(r);
-        for c in 0..r {
-            acc -= l[r * m + c] * z[c];
-        }
-        let v = acc / l[r * m + r];
-        z[r] = v;
-        zz += v * v;
-    }
-    zz
 }
 
 /// `Σ vᵢ²`, in order.

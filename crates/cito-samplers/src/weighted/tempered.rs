@@ -9,36 +9,39 @@
 //! (systematic) and moves them with Metropolis–Hastings sweeps that leave the
 //! tempered target invariant.
 //!
-//! **The moved pair.** A move of `x_{k+1}` alone cannot repair a poor `x_k`: on the
-//! paper's log barrier the weight of step 1 wants `x₀` near 3.4 while the particles
-//! come from `N((0.5, 0.5), I)`. So a move changes the pair `(y, x) = (x_k, x_{k+1})`
-//! with `x_{k−1}` fixed. Its target at temperature `λ` is
+//! **The window.** A move of `x_{k+1}` alone cannot repair a poor past: on the paper's
+//! log barrier the weight of step 1 wants `x₀` near 3.4 while the particles come from
+//! `N((0.5, 0.5), I)`. So each particle carries a window of its last `ℓ ≤ L`
+//! transitions (`L` = `--tempering-lag`): the head `s₀ = x_{j₀}`, `j₀ = k + 1 − ℓ`, the
+//! mean `μ(x_{j₀−1})` it was drawn around (`x̂₀` while `j₀ = 0`), the noises
+//! `ηᵢ = x_{j₀+i} − μ(x_{j₀+i−1})` and `V(t_{j₀+i}, x_{j₀+i}) Δt` of its states
+//! (`μ(y) = y + f(t, y) Δt`). With `x_{j₀−1}` fixed, the window's target at
+//! temperature `λ`, written in the head and the noises, is
 //!
-//! `π_λ(y, x) ∝ p(y | x_{k−1}) G(y) p(x | y) G(x)^λ`,
+//! `π_λ ∝ h(s₀) ∏ᵢ N(ηᵢ; 0, B Bᵀ) ∏_{i<ℓ} G(x_{j₀+i}) G(x_{k+1})^λ`,
 //!
-//! with `p(x₀)` = `N(x̂₀, P₀)` in place of `p(y | x_{k−1}) G(y)` at `k = 0` (step 0 is
-//! not weighted). The proposal is `y' = y + τ s ⊙ ε₁` (`s` the particles' spread of
-//! each coordinate of `y`) and `x' = x + μ(y') − μ(y) + τ B ε₂`, `μ(y) = y + f(t_k, y)
-//! Δt` and `B = L √Δt`: the transition's noise `x − μ(y)` is carried along, so a move
-//! of `y` keeps `p(x|y)` nearly the same. The map shifts `x` by an amount that
-//! depends on `(y, y')` only, so the proposal is symmetric and the acceptance
-//! probability is `min(1, π_λ(y', x') / π_λ(y, x))`. The engine adapts `τ` between
-//! sweeps from the acceptance rate of the whole population.
+//! `h(s₀) = p(s₀ | x_{j₀−1}) G(s₀)`, or `p(x₀)` when `j₀ = 0` (step 0 is not weighted),
+//! `B = L √Δt`; the map from `(s₀, η)` to the path has unit Jacobian. Two kinds of
+//! sweep leave it invariant: a random walk of the head, `s₀' = s₀ + τ s ⊙ ε` (`s` the
+//! particles' spread of each coordinate of `s₀`), and a Crank–Nicolson step of the
+//! noises, `ηᵢ' = √(1 − β²) ηᵢ + β B ξᵢ`, reversible for their own law. Either way the
+//! path is re-simulated from the head with the noises, and the acceptance ratio is
+//! `h(s₀') ∏ G' / h(s₀) ∏ G` (the noises' densities cancel). The engine alternates
+//! the two and adapts `τ` and `β` from their own acceptance rates.
 //!
-//! **History.** Each particle carries what its pair's target needs besides `x`: `y`,
-//! `μ(x_{k−1})` (fixed during the step; `x̂₀` at `k = 0`), `μ(y)`, the cached
-//! `ln p(y|x_{k−1}) − V(t_k, y) Δt`, `ln p(x|y)` and `V(t_{k+1}, x) Δt` (the additive
-//! constants of the Gaussian densities are dropped; they cancel in every ratio).
-//! Resampling gathers it with the states.
+//! When the window is full, each step slides it by one: the head moves to
+//! `μ(s₀) + η₁`, whose `h` is `N(η₁; 0, B Bᵀ) G` (the additive constants of the
+//! Gaussian densities are dropped everywhere; they cancel in every ratio). Resampling
+//! gathers the window with the states.
 //!
 //! **Streams.** Every draw comes from a stream keyed by the run's seed and the
 //! particle's slot (domain [`cito_paths::DOMAIN_MOVES`]), and every slot draws the
-//! same amount per sweep (`2 m` normals and one word), so draw number `d` of slot `i`
+//! same amount per sweep (`m (ℓ + 1)` normals and one word), so draw number `d` of slot `i`
 //! belongs to one `(step, increment, sweep)`: the bits depend neither on the block
 //! size nor on the thread count. The increments' resampling uniforms come from
 //! `(seed, DOMAIN_TEMPER, (step << 32) | increment)`.
 
-use super::WeightedBlock;
+use super::{WeightedBlock, solve_lower};
 use crate::em::refresh_noise_factor;
 use crate::kernels::max_and_dead;
 use crate::{
@@ -197,7 +200,7 @@ impl TemperedBlock {
     fn prior_terms(&mut self, spec: &ModelSpec, x: &[f64], out: &mut [f64]) {
         let (m, n) = (self.w.m, self.w.range.n);
         for (i, o) in out.iter_mut().enumerate() {
-            *o = -0.5 * solve_sq(&self.l0, m, |r| x[r * n + i] - spec.mean0[r], &mut self.z);
+            *o = -0.5 * solve_lower(&self.l0, m, |r| x[r * n + i] - spec.mean0[r], &mut self.z);
         }
     }
 
@@ -275,7 +278,7 @@ impl TemperedBlock {
         }
         for i in 0..n {
             let eta = |r: usize| self.h[lay.eta(1, r) * n + i];
-            let ee = solve_sq(&b, m, eta, &mut self.z);
+            let ee = solve_lower(&b, m, eta, &mut self.z);
             self.h[lay.head_term() * n + i] = -0.5 * ee - self.h[lay.vdt(1) * n + i];
         }
         // Shift the noises and the V Δt of the window down by one transition.
@@ -298,7 +301,7 @@ impl TemperedBlock {
         self.moves.fill_raw(1, &mut self.words);
         // The head's random walk s₀' = s₀ + τ s ε₀.
         for c in 0..m {
-            let step = sw.tau * sw.spread[c];
+            let step = sw.head_scale * sw.spread[c];
             for i in 0..n {
                 self.head_new[c * n + i] = self.h[lay.head(c) * n + i] + step * self.eps[c * n + i];
             }
@@ -312,13 +315,13 @@ impl TemperedBlock {
             pot.value_block(spec.at(j0), m, &self.head_new, n, &mut self.v_head);
             for (i, t) in head_terms.iter_mut().enumerate() {
                 let d = |r: usize| self.head_new[r * n + i] - self.h[lay.mu_pre(r) * n + i];
-                let ee = solve_sq(&b, m, d, &mut self.z);
+                let ee = solve_lower(&b, m, d, &mut self.z);
                 *t = -0.5 * ee - self.v_head[i] * dt;
             }
         }
         // The noises by Crank–Nicolson, η' = ρ η + √(1 − ρ²) B ξ (reversible with
         // respect to the noises' own law), and the path re-simulated from s₀'.
-        let beta = sw.tau.min(0.99);
+        let beta = sw.noise_beta;
         let rho = (1.0 - beta * beta).sqrt();
         self.x_new.copy_from_slice(&self.head_new);
         for t in 1..=len {
@@ -388,21 +391,6 @@ fn checked_vdt(v: f64, dt: f64, x: impl Iterator<Item = f64>) -> f64 {
     } else {
         vdt
     }
-}
-
-/// `|z|²` for `L z = d` (`L` lower triangular `m × m`, `d_r = d(r)`).
-fn solve_sq(l: &[f64], m: usize, d: impl Fn(usize) -> f64, z: &mut [f64]) -> f64 {
-    let mut zz = 0.0;
-    for r in 0..m {
-        let mut acc = d(r);
-        for c in 0..r {
-            acc -= l[r * m + c] * z[c];
-        }
-        let v = acc / l[r * m + r];
-        z[r] = v;
-        zz += v * v;
-    }
-    zz
 }
 
 impl<M: Model> Sampler<M> for AdaptiveTempering {
