@@ -10,7 +10,7 @@
 # cmp's, for the weighted sampler (bootstrap with the default threshold, guided with
 # resampling at every step) and for free and closed-loop runs, every `mpirun -n R`
 # file with the same binary's run in one process. Checks the refusals under mpirun
-# (--shard, a non-systematic resampler) and that cmp sees a run of another seed.
+# (--shard, a non-systematic resampler, --tempering) and that cmp sees a run of another seed.
 set -euo pipefail
 export PATH=/usr/sbin:/usr/bin:/sbin:/bin:$PATH
 
@@ -91,5 +91,7 @@ refused() {
 }
 refused $BARRIER --sampler weighted --paths 300 --steps 5 --seed 1 --shard 0/2
 refused $BARRIER --sampler weighted --paths 300 --steps 5 --seed 1 --resampler multinomial
-say "refusals: --shard and --resampler multinomial under mpirun"
+refused $BARRIER --sampler weighted --paths 300 --steps 5 --seed 1 --tempering 0.5
+grep -q -- "--tempering" refused.log || die "the --tempering refusal does not name the flag: $(cat refused.log)"
+say "refusals: --shard, --resampler multinomial and --tempering under mpirun"
 say "passed in $((SECONDS - started)) s"

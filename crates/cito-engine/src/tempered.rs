@@ -103,18 +103,14 @@ impl<M: Model, S: Sampler<M>> StepRun<'_, M, S> {
         let target = self.tempering.fraction * self.cfg.paths as f64;
         let (mut lambda, mut before, mut increments) = (0.0, 0.0, 0u64);
         let mut tally = Tally::default();
+        // Resample and move before the next increment: after every increment short of
+        // λ = 1, and first if the weights the step came with are already below α N.
+        let mut partial = false;
         loop {
             let rest = 1.0 - lambda;
-            if self.ess_and_log_sum(blocks, 0.0).0 < target {
-                // The weights the step came with are already below α N.
-                self.resample_move(
-                    blocks,
-                    ws,
-                    lambda,
-                    scales,
-                    &mut tally,
-                    origins.as_deref_mut(),
-                )?;
+            if partial || self.ess_and_log_sum(blocks, 0.0).0 < target {
+                let origins = origins.as_deref_mut();
+                self.resample_move(blocks, ws, lambda, scales, &mut tally, origins)?;
             }
             let delta = if self.ess_and_log_sum(blocks, rest).0 >= target {
                 rest
@@ -144,14 +140,7 @@ impl<M: Model, S: Sampler<M>> StepRun<'_, M, S> {
             }
             lambda += delta;
             before += log_out - log_in;
-            self.resample_move(
-                blocks,
-                ws,
-                lambda,
-                scales,
-                &mut tally,
-                origins.as_deref_mut(),
-            )?;
+            partial = true;
         }
         Ok(TemperingStep {
             increments,

@@ -235,21 +235,31 @@ impl TemperedBlock {
             .drift()
             .eval_block(spec.time(k), &self.w.x, n, &mut self.w.f);
         let i = self.len + 1;
-        let mut eta = vec![0.0; m * n];
-        add_lower_times(&mut eta, &self.w.b, 1.0, &self.w.eps, m, n);
+        // η = B ε into the window's column of transition i (zeroed first).
+        for c in 0..m {
+            self.col_mut(lay.eta(i, c)).fill(0.0);
+        }
+        let e0 = lay.eta(i, 0) * n;
+        add_lower_times(
+            &mut self.h[e0..e0 + m * n],
+            &self.w.b,
+            1.0,
+            &self.w.eps,
+            m,
+            n,
+        );
         for c in 0..m {
             for j in 0..n {
                 let x = &mut self.w.x[c * n + j];
-                *x = *x + self.w.f[c * n + j] * dt + eta[c * n + j];
+                *x = *x + self.w.f[c * n + j] * dt + self.h[e0 + c * n + j];
             }
-            self.col_mut(lay.eta(i, c))
-                .copy_from_slice(&eta[c * n..(c + 1) * n]);
         }
         pot.value_block(spec.at(k + 1), m, &self.w.x, n, &mut self.w.v);
-        let vdt: Vec<f64> = (0..n)
-            .map(|j| checked_vdt(self.w.v[j], dt, (0..m).map(|c| self.w.x[c * n + j])))
-            .collect();
-        self.col_mut(lay.vdt(i)).copy_from_slice(&vdt);
+        let v0 = lay.vdt(i) * n;
+        for j in 0..n {
+            let x = (0..m).map(|c| self.w.x[c * n + j]);
+            self.h[v0 + j] = checked_vdt(self.w.v[j], dt, x);
+        }
         self.len = i;
         let (lmax, killed) = max_and_dead(&self.w.log_w);
         self.w.finish_weights(lmax, killed);
