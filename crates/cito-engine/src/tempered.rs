@@ -236,7 +236,7 @@ impl<M: Model, S: Sampler<M>> StepRun<'_, M, S> {
         if let Some(o) = origins {
             o.resampled(anc);
         }
-        // The spread of the moved pair's earlier state, over the resampled particles.
+        // The spread of the windows' heads, over the resampled particles.
         let parts: Vec<Vec<f64>> = blocks
             .par_iter()
             .map(|blk| view(sampler, blk).spread_parts())

@@ -207,8 +207,9 @@ pub trait Sampler<M: Model>: Sync {
 pub struct Sweep<'a> {
     /// The step `k → k + 1` being tempered.
     pub k: usize,
-    /// The temperature `λ ∈ (0, 1)` reached: the target weights the step's factor
-    /// `exp(−V(t_{k+1}) Δt)` to the power `λ`.
+    /// The temperature `λ ∈ [0, 1)` reached: the target weights the step's factor
+    /// `exp(−V(t_{k+1}) Δt)` to the power `λ` (0 when the step's incoming weights
+    /// were already below `α N` and are moved before its first increment).
     pub lambda: f64,
     /// The scale `τ` of the random walk of the window's head, in units of the
     /// particles' spread (0: the head stays).
@@ -217,7 +218,7 @@ pub struct Sweep<'a> {
     /// noises, `η' = √(1 − β²) η + β B ξ` (0: the noises stay).
     pub noise_beta: f64,
     /// The spread (standard deviation over the particles) of each coordinate of the
-    /// earlier state of the moved pair.
+    /// window's head.
     pub spread: &'a [f64],
 }
 
@@ -241,8 +242,8 @@ pub trait Tempered: Send + Sync {
     fn take_history_spare(&mut self) -> Vec<f64>;
     /// The gathered history becomes the particles' (the old buffer the spare).
     fn install_history(&mut self, h: Vec<f64>);
-    /// `(Σ yᵢ, Σ yᵢ²)` per coordinate of the earlier state `y` of each particle's
-    /// moved pair, `2 m` values, for the moves' spread.
+    /// `(Σ yᵢ, Σ yᵢ²)` per coordinate of the head `y` of each live particle's window,
+    /// `2 m` values, for the moves' spread.
     fn spread_parts(&self) -> Vec<f64>;
 }
 
