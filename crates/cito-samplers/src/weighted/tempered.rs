@@ -150,8 +150,19 @@ pub struct TemperedBlock {
     x_new: Vec<f64>,
     f_new: Vec<f64>,
     v_head: Vec<f64>,
+    /// The proposed heads' terms `ln h(s₀')`.
+    head_terms: Vec<f64>,
     /// One solve's scratch.
     z: Vec<f64>,
+}
+
+/// `ln p(x₀)` up to its constant at the `n` states `x` (`x[c * n + i]`) into `out`
+/// (`l0 = chol(P₀)`, `z` scratch of `m`).
+fn prior_terms(l0: &[f64], mean0: &[f64], x: &[f64], out: &mut [f64], z: &mut [f64]) {
+    let (m, n) = (mean0.len(), out.len());
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = -0.5 * solve_lower(l0, m, |r| x[r * n + i] - mean0[r], z);
+    }
 }
 
 /// `B = L(t_j) √Δt`, the noise factor of the step `j → j + 1`.
@@ -181,6 +192,7 @@ impl TemperedBlock {
             x_new: vec![0.0; m * n],
             f_new: vec![0.0; m * n],
             v_head: vec![0.0; n],
+            head_terms: vec![0.0; n],
             z: vec![0.0; m],
             w,
         }
@@ -196,14 +208,6 @@ impl TemperedBlock {
         &mut self.h[c * n..(c + 1) * n]
     }
 
-    /// `ln p(x₀)` up to its constant at the `n` states `x` (`x[c * n + i]`).
-    fn prior_terms(&mut self, spec: &ModelSpec, x: &[f64], out: &mut [f64]) {
-        let (m, n) = (self.w.m, self.w.range.n);
-        for (i, o) in out.iter_mut().enumerate() {
-            *o = -0.5 * solve_lower(&self.l0, m, |r| x[r * n + i] - spec.mean0[r], &mut self.z);
-        }
-    }
-
     /// The bootstrap proposal of step `k` appended to each particle's window (the
     /// head slid forward by one when the window is full); the log-weights are left
     /// as they came (`λ = 0`).
@@ -216,14 +220,13 @@ impl TemperedBlock {
         if k == 0 {
             // The head is x₀, drawn from p(x₀).
             for c in 0..m {
-                let x0 = self.w.x[c * n..(c + 1) * n].to_vec();
-                self.col_mut(lay.head(c)).copy_from_slice(&x0);
+                let h0 = lay.head(c) * n;
+                self.h[h0..h0 + n].copy_from_slice(&self.w.x[c * n..(c + 1) * n]);
                 self.col_mut(lay.mu_pre(c)).fill(spec.mean0[c]);
             }
-            let mut head = vec![0.0; n];
-            let x0 = self.w.x.clone();
-            self.prior_terms(spec, &x0, &mut head);
-            self.col_mut(lay.head_term()).copy_from_slice(&head);
+            let t0 = lay.head_term() * n;
+            let out = &mut self.h[t0..t0 + n];
+            prior_terms(&self.l0, &spec.mean0, &self.w.x, out, &mut self.z);
             self.len = 0;
         } else if self.len == lay.lag {
             self.slide(model, k);
@@ -316,10 +319,15 @@ impl TemperedBlock {
                 self.head_new[c * n + i] = self.h[lay.head(c) * n + i] + step * self.eps[c * n + i];
             }
         }
-        let mut head_terms = vec![0.0; n];
+        let head_terms = &mut self.head_terms;
         if j0 == 0 {
-            let head = self.head_new.clone();
-            self.prior_terms(spec, &head, &mut head_terms);
+            prior_terms(
+                &self.l0,
+                &spec.mean0,
+                &self.head_new,
+                head_terms,
+                &mut self.z,
+            );
         } else {
             let b = noise_factor_at(spec, j0 - 1);
             pot.value_block(spec.at(j0), m, &self.head_new, n, &mut self.v_head);
@@ -366,7 +374,7 @@ impl TemperedBlock {
                 let interior: f64 = (1..len).map(vdt).sum();
                 (if head_density { head } else { 0.0 }) - interior - sw.lambda * vdt(len)
             };
-            let new = target(head_terms[i], &|t| self.vdt_new[(t - 1) * n + i]);
+            let new = target(self.head_terms[i], &|t| self.vdt_new[(t - 1) * n + i]);
             let old = target(self.h[lay.head_term() * n + i], &|t| {
                 self.h[lay.vdt(t) * n + i]
             });
@@ -385,7 +393,7 @@ impl TemperedBlock {
                 for t in 1..=len {
                     self.h[lay.vdt(t) * n + i] = self.vdt_new[(t - 1) * n + i];
                 }
-                self.h[lay.head_term() * n + i] = head_terms[i];
+                self.h[lay.head_term() * n + i] = self.head_terms[i];
             }
         }
         (accepted, proposed)
