@@ -43,7 +43,8 @@ pub(crate) struct SamplerFlags {
     pub(crate) defensive: f64,
     /// Weighted, bootstrap proposal: adaptive tempering with resample-move. Each
     /// step's factor exp(−V Δt) is applied in increments that keep the ESS at α·N,
-    /// with resampling and pair moves of (x_k, x_{k+1}) between them; 0 < α < 1.
+    /// with resampling and Metropolis–Hastings moves of each particle's last
+    /// --tempering-lag transitions between them; 0 < α < 1.
     #[arg(long, value_name = "ALPHA", allow_negative_numbers = true)]
     pub(crate) tempering: Option<f64>,
     /// Weighted, with --tempering: Metropolis–Hastings sweeps after each resampling
@@ -64,7 +65,7 @@ pub(crate) struct SamplerFlags {
 }
 
 impl SamplerFlags {
-    /// `--tempering` and `--tempering-moves` as the engine takes them.
+    /// `--tempering`, `--tempering-moves` and `--tempering-lag` as the engine takes them.
     pub(crate) fn tempering(&self) -> Option<cito_engine::Tempering> {
         self.tempering.map(|fraction| cito_engine::Tempering {
             fraction,

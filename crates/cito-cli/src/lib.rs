@@ -9,6 +9,7 @@
 #![warn(missing_docs)]
 
 mod bench_cmd;
+mod compare_cmd;
 mod engine_flags;
 mod expect_cmd;
 mod figures_cmd;
@@ -98,6 +99,10 @@ enum Command {
     /// Test a Monte Carlo ensemble against the difference equations with calibrated,
     /// family-wise controlled hypothesis tests (or report the closure error).
     Validate(validate_cmd::ValidateArgs),
+    /// Check independent runs against each other, with no reference equations: two
+    /// runs by their own standard errors, three or more by their spread, two sets of
+    /// runs (e.g. two samplers of one target) by Welch's t.
+    Compare(compare_cmd::CompareArgs),
     /// The number of paths needed for a target precision or power.
     Plan(plan_cmd::PlanArgs),
     /// Draw figures from cito's Parquet outputs.
@@ -131,6 +136,7 @@ pub fn main() -> ExitCode {
         Command::Merge(_) => "cito merge",
         Command::Bench(_) => "cito bench",
         Command::Validate(_) => "cito validate",
+        Command::Compare(_) => "cito compare",
         Command::Plan(_) => "cito plan",
         Command::Plot(_) => "cito plot",
         Command::Figures(_) => "cito figures",
@@ -148,6 +154,7 @@ pub fn main() -> ExitCode {
         Command::Merge(args) => merge_cmd::run(&args),
         Command::Bench(args) => bench_cmd::run(&args),
         Command::Validate(args) => validate_cmd::run(&args),
+        Command::Compare(args) => compare_cmd::run(&args),
         Command::Plan(args) => plan_cmd::run(&args),
         Command::Plot(cmd) => plot_cmd::run(&cmd),
         Command::Figures(args) => figures_cmd::run(&args),

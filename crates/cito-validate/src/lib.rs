@@ -25,8 +25,13 @@
 //!   errors; no verdict unless the case asks for `expect_exact`.
 //! * **Perturbations** ([`Perturbation`]) run a scaled model against the unperturbed
 //!   reference, to measure power; [`plan`] sizes a run.
+//! * **Agreement of runs** ([`agreement`], `cito compare`): independent runs checked
+//!   against each other, with no reference: two runs by their own standard errors,
+//!   `R` runs of one setting by their spread against those errors, two sets of runs
+//!   by Welch's `t` with replicate-based errors.
 #![warn(missing_docs)]
 
+pub mod agreement;
 pub mod case;
 pub mod dist;
 pub mod family;
