@@ -25,9 +25,8 @@ fn run(
     ));
     let s = scenario_path(scenario);
     let (n, k, seed) = (n.to_string(), k.to_string(), seed.to_string());
-    let mut a = vec!["--quiet"];
-    a.extend_from_slice(extra);
-    a.extend_from_slice(&[
+    let mut a = vec![
+        "--quiet",
         "run",
         s.to_str().unwrap(),
         "--sampler",
@@ -40,7 +39,8 @@ fn run(
         &seed,
         "--out",
         out.to_str().unwrap(),
-    ]);
+    ];
+    a.extend_from_slice(extra);
     let o = cito(&a);
     assert!(o.status.success(), "cito run: {}", stderr(&o));
     out
@@ -76,6 +76,31 @@ fn two_free_runs_agree_and_a_changed_model_is_rejected() {
         out.contains("two-sample z") && out.contains("verdict: agree"),
         "{out}"
     );
+    // The printed worst |z| of each mean is max_k |a − b| / √(var_a/ESS_a + var_b/ESS_b),
+    // computed here from the files themselves.
+    for s in ["x", "v"] {
+        let col = |path: &Path, name: &str| -> Vec<f64> {
+            let t = cito::io::ReadTable::open(path).unwrap();
+            t.opt_f64_column(name).unwrap()[1..]
+                .iter()
+                .map(|v| v.unwrap())
+                .collect()
+        };
+        let (ma, mb) = (col(&a, &format!("mean_{s}")), col(&b, &format!("mean_{s}")));
+        let cov = format!("cov_{s}_{s}");
+        let (va, vb) = (col(&a, &cov), col(&b, &cov));
+        let (ea, eb) = (col(&a, "ess"), col(&b, "ess"));
+        let worst = (0..ma.len())
+            .map(|k| (ma[k] - mb[k]).abs() / (va[k] / ea[k] + vb[k] / eb[k]).sqrt())
+            .fold(0.0, f64::max);
+        let row: Vec<&str> = out
+            .lines()
+            .find(|l| l.split_whitespace().next() == Some(&format!("mean_{s}")))
+            .unwrap_or_else(|| panic!("no row mean_{s}: {out}"))
+            .split_whitespace()
+            .collect();
+        assert_eq!(row[2], format!("{worst:.2}"), "mean_{s}: {out}");
+    }
     let c = run(
         dir.path(),
         "van-der-pol.toml",
@@ -93,14 +118,18 @@ fn two_free_runs_agree_and_a_changed_model_is_rejected() {
     );
 }
 
-/// Five free runs (Van der Pol, N = 2000, K = 50, seeds 1–5) scatter as their own
-/// standard errors say (χ²(4) per entry, α = 0.01 over 200 tests); the twin: five
-/// bootstrap weighted runs of the log barrier (N = 2000, K = 20, seeds 1–5), whose
-/// ESS-based errors are known to be far too small, are rejected.
+/// Eight free runs (Van der Pol, N = 2000, K = 50, seeds 1–8) scatter as their own
+/// standard errors say (χ²(7) per entry, α = 0.01 over 100 tests), and the printed
+/// inflation (the spread over the mean own variance, median over the steps; 0.91 and
+/// 0.50 here, its spread over sets of eight runs is wide) is within [0.25, 4]: a gross
+/// error (a missing square, a wrong column) would leave it; the exact wiring of
+/// `var/ESS` is checked in the two-run test. The twin: five bootstrap weighted runs
+/// of the log barrier (N = 2000, K = 20, seeds 1–5), whose ESS-based errors are known
+/// to be far too small, are rejected.
 #[test]
 fn free_runs_have_honest_errors_and_a_collapsed_particle_system_has_not() {
     let dir = tempfile::tempdir().unwrap();
-    let free: Vec<PathBuf> = (1..=5)
+    let free: Vec<PathBuf> = (1..=8)
         .map(|s| run(dir.path(), "van-der-pol.toml", "free", 2000, 50, s, &[]))
         .collect();
     let refs: Vec<&Path> = free.iter().map(PathBuf::as_path).collect();
@@ -109,6 +138,28 @@ fn free_runs_have_honest_errors_and_a_collapsed_particle_system_has_not() {
     assert!(
         out.contains("χ²(R−1)") && out.contains("inflation"),
         "{out}"
+    );
+    for entry in ["mean_x", "mean_v"] {
+        let row: Vec<&str> = out
+            .lines()
+            .find(|l| l.split_whitespace().next() == Some(entry))
+            .unwrap_or_else(|| panic!("no row {entry}: {out}"))
+            .split_whitespace()
+            .collect();
+        let inflation: f64 = row[6].parse().unwrap();
+        assert!(
+            (0.25..=4.0).contains(&inflation),
+            "{entry}: {inflation}\n{out}"
+        );
+    }
+    // A set of the spread test must be one setting: a weighted run among free ones
+    // is refused.
+    let w = run(dir.path(), "van-der-pol.toml", "weighted", 2000, 50, 9, &[]);
+    let (code, _, err) = compare(&[&free[0], &w, &free[1]], &[]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("runs of one setting") && err.contains("--against"),
+        "{err}"
     );
     let boot: Vec<PathBuf> = (1..=5)
         .map(|s| {
@@ -226,6 +277,30 @@ fn bad_inputs_are_refused_naming_the_files() {
         &[],
         &["moments.parquet", "not a run's statistics"],
     );
+    // Without the variances (`--stats mean`) a mean has no own error: nothing to test.
+    let m1 = run(
+        dir.path(),
+        "linear-target.toml",
+        "free",
+        200,
+        5,
+        5,
+        &["--stats", "mean"],
+    );
+    let m2 = run(
+        dir.path(),
+        "linear-target.toml",
+        "free",
+        200,
+        5,
+        6,
+        &["--stats", "mean"],
+    );
+    expect_error(
+        &[&m1, &m2],
+        &[],
+        &["nothing to test", "--stats mean", "--against"],
+    );
     let missing = dir.path().join("nowhere.parquet");
     expect_error(&[&a, &missing], &[], &["nowhere.parquet"]);
     let o = cito(&[
@@ -254,4 +329,30 @@ fn bad_inputs_are_refused_naming_the_files() {
     ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("--from-step 9"), "{}", stderr(&o));
+    let o = cito(&[
+        "compare",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--from-step",
+        "4",
+        "--to-step",
+        "2",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("before --from-step 4"),
+        "{}",
+        stderr(&o)
+    );
+    // Runs of different lengths compare over the steps they share.
+    let o = cito(&[
+        "compare",
+        a.to_str().unwrap(),
+        short.to_str().unwrap(),
+        "--to-step",
+        "4",
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{out}{}", stderr(&o));
+    assert!(out.contains("steps 1..=4"), "{out}");
 }

@@ -39,7 +39,10 @@ pub(crate) struct CompareArgs {
 struct RunFile {
     path: PathBuf,
     seed: u64,
+    /// Scenario, sampler, N, options, parameters (see [`setting_of`]).
     setting: String,
+    /// The scenario's full text (`cito.scenario`).
+    scenario_text: String,
     states: Vec<String>,
     names: Vec<String>,
     steps: Vec<u64>,
@@ -128,6 +131,7 @@ fn read_run(path: &Path, from_step: u64, to_step: Option<u64>) -> Result<RunFile
         path: path.to_path_buf(),
         seed,
         setting: setting_of(&table),
+        scenario_text: table.meta(meta::SCENARIO).unwrap_or("").to_string(),
         states,
         names,
         steps,
@@ -158,6 +162,31 @@ fn setting_of(t: &ReadTable) -> String {
         }
     }
     s
+}
+
+/// Refuses a set (of the dispersion test, or either side of `--against`) whose runs
+/// differ in more than the seed: their spread would not be one estimator's.
+fn check_one_setting(set: &[RunFile], which: &str) -> Result<()> {
+    let first = &set[0];
+    if let Some(f) = set
+        .iter()
+        .find(|f| f.setting != first.setting || f.scenario_text != first.scenario_text)
+    {
+        bail!(
+            "{} ({}) and {} ({}){}: {which} are runs of one setting with different seeds; \
+             compare two settings with --against",
+            first.path.display(),
+            first.setting,
+            f.path.display(),
+            f.setting,
+            if f.setting == first.setting {
+                " have different scenario texts"
+            } else {
+                ""
+            }
+        );
+    }
+    Ok(())
 }
 
 /// Refuses files that cannot be compared entry by entry, or that are not
@@ -209,6 +238,12 @@ pub(crate) fn run(args: &CompareArgs) -> Result<ExitCode> {
     if !(args.alpha > 0.0 && args.alpha < 1.0) {
         bail!("--alpha {}: must be in (0, 1)", args.alpha);
     }
+    if let Some(to) = args.to_step.filter(|&t| t < args.from_step) {
+        bail!(
+            "--to-step {to} is before --from-step {}: give the first step, then the last",
+            args.from_step
+        );
+    }
     let read = |paths: &[PathBuf]| -> Result<Vec<RunFile>> {
         paths
             .iter()
@@ -230,6 +265,8 @@ pub(crate) fn run(args: &CompareArgs) -> Result<ExitCode> {
                 against.len()
             );
         }
+        check_one_setting(&runs, "the runs before --against")?;
+        check_one_setting(&against, "the runs after --against")?;
         (
             "Welch's t of the two sets' means, each set's spread its standard error",
             "|t|",
@@ -242,6 +279,7 @@ pub(crate) fn run(args: &CompareArgs) -> Result<ExitCode> {
             pair_test(&runs[0].entries, &runs[1].entries),
         )
     } else if runs.len() >= 3 {
+        check_one_setting(&runs, "the runs of a spread test")?;
         (
             "the means' spread against the runs' own standard errors: X = (R−1) s² / mean se² ~ χ²(R−1)",
             "X",
@@ -253,6 +291,21 @@ pub(crate) fn run(args: &CompareArgs) -> Result<ExitCode> {
              has nothing to be compared with"
         );
     };
+    if comparison.tests.is_empty() {
+        bail!(
+            "nothing to test in {} and the other files, steps {}..={}: {}",
+            runs[0].path.display(),
+            runs[0].steps[0],
+            runs[0].steps[runs[0].steps.len() - 1],
+            if against.is_empty() && !runs[0].entries.own_var.iter().any(Option::is_some) {
+                "a mean's own standard error needs its variance, and these files have no \
+                 cov_<a>_<a> column (written with --stats mean); compare two sets of runs \
+                 with --against, or run with --stats diag"
+            } else {
+                "every value is missing, or equal in every run"
+            }
+        );
+    }
     print_report(args, &runs, &against, title, statistic, &comparison);
     let rejected = comparison.rejected(args.alpha);
     Ok(if rejected > 0 {
@@ -278,8 +331,12 @@ fn print_report(
     };
     let steps = &runs[0].steps;
     let describe = |set: &[RunFile]| {
-        let mut settings: Vec<&str> = set.iter().map(|r| r.setting.as_str()).collect();
-        settings.dedup();
+        let mut settings: Vec<&str> = Vec::new();
+        for r in set {
+            if !settings.contains(&r.setting.as_str()) {
+                settings.push(&r.setting);
+            }
+        }
         settings.join(" | ")
     };
     println!(
@@ -362,6 +419,16 @@ fn print_report(
             format!("{p:.3e}"),
             rejected,
             ratio
+        );
+    }
+    if let Some(e) = runs[0].names.iter().position(|n| n == "log_z")
+        && !against.is_empty()
+        && c.of_entry(e).any(|(_, p)| p <= args.alpha)
+    {
+        println!(
+            "note: log_z is compared as it is; E[log Ẑ] ≈ log Z − Var(log Ẑ)/2, so two sets \
+             with different spreads of log Ẑ differ in its mean by about half the difference \
+             of their variances even where both estimate the same Z"
         );
     }
     let rejected = c.rejected(args.alpha);

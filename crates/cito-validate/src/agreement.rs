@@ -138,6 +138,11 @@ pub fn pair_test(a: &RunEntries, b: &RunEntries) -> Comparison {
             }
             // A run that claims no error (var = 0) and disagrees: z = ∞, p = 0.
             let z = (x - y).abs() / var.sqrt();
+            if z.is_nan() {
+                // The difference overflowed against an infinite error: nothing to say.
+                skipped += 1;
+                continue;
+            }
             tests.push(EntryTest {
                 entry: e,
                 step: k,
@@ -182,7 +187,8 @@ pub fn dispersion_test(runs: &[RunEntries]) -> Comparison {
                 continue;
             }
             let (_, s2) = mean_var(&x);
-            if s2 == 0.0 {
+            // No spread to test, or one too large for binary64 (values near 1e154).
+            if s2 == 0.0 || !s2.is_finite() {
                 skipped += 1;
                 continue;
             }
@@ -229,9 +235,23 @@ pub fn welch_test(a: &[RunEntries], b: &[RunEntries]) -> Comparison {
                 skipped += 1;
                 continue;
             }
+            // `t` and its df do not depend on the unit: scale by a power of two (exact)
+            // so that the squares of values near 1e-200 or 1e200 neither underflow
+            // nor overflow.
+            let big = xa.iter().chain(&xb).fold(0.0f64, |m, v| m.max(v.abs()));
+            if big > 0.0 {
+                let e = big.log2().floor().clamp(-1000.0, 1000.0) as i32;
+                let unit = 2f64.powi(-e);
+                xa.iter_mut().chain(xb.iter_mut()).for_each(|v| *v *= unit);
+            }
             let ((ma, sa), (mb, sb)) = (mean_var(&xa), mean_var(&xb));
             let (ua, ub) = (sa / na, sb / nb);
             let se2 = ua + ub;
+            if !se2.is_finite() {
+                // A spread too large for binary64 (values near 1e154).
+                skipped += 1;
+                continue;
+            }
             if se2 == 0.0 {
                 if ma == mb {
                     skipped += 1;
@@ -247,9 +267,15 @@ pub fn welch_test(a: &[RunEntries], b: &[RunEntries]) -> Comparison {
                 });
                 continue;
             }
-            // Welch–Satterthwaite degrees of freedom (a zero side drops out).
-            let df = se2 * se2 / (ua * ua / (na - 1.0) + ub * ub / (nb - 1.0));
+            // Welch–Satterthwaite degrees of freedom (a zero side drops out), in the
+            // scale-free form: the squares of `ua`, `ub` would underflow near 1e-160.
+            let r = ua / se2;
+            let df = 1.0 / (r * r / (na - 1.0) + (1.0 - r) * (1.0 - r) / (nb - 1.0));
             let t = (ma - mb).abs() / se2.sqrt();
+            if t.is_nan() {
+                skipped += 1;
+                continue;
+            }
             tests.push(EntryTest {
                 entry: e,
                 step: k,
@@ -342,6 +368,42 @@ mod tests {
         let df = se2 * se2 / ((1.0f64 / 3.0).powi(2) / 2.0 + 1.0);
         assert!((t.df.unwrap() - df).abs() < 1e-12);
         assert!((t.p - t_two_sided(t.statistic, df)).abs() < 1e-15);
+    }
+
+    #[test]
+    fn extreme_scales_give_tests_or_skips_never_nan() {
+        // Values of order 1e-200 (squares underflow) and 1e200 (squares overflow).
+        for scale in [1e-200, 1e200] {
+            let set = |vals: &[f64]| -> Vec<RunEntries> {
+                vals.iter()
+                    .map(|&v| run(vec![vec![v * scale]], Some(vec![vec![scale * scale]])))
+                    .collect()
+            };
+            let (a, b) = (set(&[1.0, 2.0, 3.0]), set(&[1.5, 2.5, 4.0]));
+            for c in [
+                welch_test(&a, &b),
+                dispersion_test(&a),
+                pair_test(&a[0], &b[0]),
+            ] {
+                assert!(
+                    c.tests
+                        .iter()
+                        .all(|t| !t.p.is_nan() && !t.statistic.is_nan())
+                );
+                assert_eq!(c.tests.len() + c.skipped, 1, "{scale}: {c:?}");
+            }
+            // Welch is scale-free: the same t and df as at scale 1.
+            let w = welch_test(&a, &b).tests;
+            let one = |vals: &[f64]| -> Vec<RunEntries> {
+                vals.iter().map(|&v| run(vec![vec![v]], None)).collect()
+            };
+            let u = welch_test(&one(&[1.0, 2.0, 3.0]), &one(&[1.5, 2.5, 4.0])).tests;
+            assert!((w[0].statistic - u[0].statistic).abs() < 1e-9, "{scale}");
+            assert!(
+                (w[0].df.unwrap() - u[0].df.unwrap()).abs() < 1e-9,
+                "{scale}"
+            );
+        }
     }
 
     #[test]
