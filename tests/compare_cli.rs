@@ -303,41 +303,21 @@ fn bad_inputs_are_refused_naming_the_files() {
     );
     let missing = dir.path().join("nowhere.parquet");
     expect_error(&[&a, &missing], &[], &["nowhere.parquet"]);
-    let o = cito(&[
-        "compare",
-        a.to_str().unwrap(),
-        b.to_str().unwrap(),
-        "--alpha",
-        "1.5",
-    ]);
+    // `cito compare FIRST SECOND FLAGS…`.
+    let with_flags = |first: &Path, second: &Path, flags: &[&str]| {
+        let mut args = vec!["compare", first.to_str().unwrap(), second.to_str().unwrap()];
+        args.extend_from_slice(flags);
+        cito(&args)
+    };
+    let o = with_flags(&a, &b, &["--alpha", "1.5"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("--alpha 1.5"), "{}", stderr(&o));
-    let o = cito(&[
-        "compare",
-        a.to_str().unwrap(),
-        b.to_str().unwrap(),
-        "--against",
-        short.to_str().unwrap(),
-    ]);
+    let o = with_flags(&a, &b, &["--against", short.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
-    let o = cito(&[
-        "compare",
-        a.to_str().unwrap(),
-        b.to_str().unwrap(),
-        "--from-step",
-        "9",
-    ]);
+    let o = with_flags(&a, &b, &["--from-step", "9"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("--from-step 9"), "{}", stderr(&o));
-    let o = cito(&[
-        "compare",
-        a.to_str().unwrap(),
-        b.to_str().unwrap(),
-        "--from-step",
-        "4",
-        "--to-step",
-        "2",
-    ]);
+    let o = with_flags(&a, &b, &["--from-step", "4", "--to-step", "2"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(
         stderr(&o).contains("before --from-step 4"),
@@ -345,13 +325,7 @@ fn bad_inputs_are_refused_naming_the_files() {
         stderr(&o)
     );
     // Runs of different lengths compare over the steps they share.
-    let o = cito(&[
-        "compare",
-        a.to_str().unwrap(),
-        short.to_str().unwrap(),
-        "--to-step",
-        "4",
-    ]);
+    let o = with_flags(&a, &short, &["--to-step", "4"]);
     let out = String::from_utf8_lossy(&o.stdout);
     assert_eq!(o.status.code(), Some(0), "{out}{}", stderr(&o));
     assert!(out.contains("steps 1..=4"), "{out}");
