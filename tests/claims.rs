@@ -530,7 +530,7 @@ fn weighted_log_z_of_the_gallery() {
     );
     assert_eq!(
         (format!("{mc:.2}"), format!("{eq:.2}")),
-        ("-8619.08".into(), "-8618.17".into())
+        ("-8618.63".into(), "-8618.17".into())
     );
 }
 

@@ -74,10 +74,11 @@
 //!
 //! # Bit-reproducibility across CPUs
 //!
-//! Every floating-point operation is an IEEE-754 binary64 `+ − × ÷ √`, each correctly
-//! rounded by every conforming implementation, whether scalar or vector; Rust never
-//! contracts `a * b + c` into a fused multiply-add unless asked, and this crate never
-//! asks (no `mul_add`). Argument reduction is exact integer work, the `sincos`
+//! Every floating-point operation is an IEEE-754 binary64 `+ − × ÷ √` or an explicit
+//! fused multiply-add (`mul_add`), each correctly rounded by every conforming
+//! implementation, whether scalar or vector (an FMA instruction where the CPU has one,
+//! libm's exact `fma` otherwise); Rust never contracts `a * b + c` into a fused
+//! multiply-add unless asked, and this crate asks only by `mul_add`. Argument reduction is exact integer work, the `sincos`
 //! table is fixed at compile time, and no libm function is called. Hence results are
 //! identical for `target-cpu=x86-64`, `x86-64-v3`, AVX-512 machines and aarch64,
 //! in debug and release builds, and the scalar [`PathNormals`] equals the vectorised

@@ -205,6 +205,21 @@ fn sigma_of(w00: f64, w01: f64, w11: f64) -> ([f64; 3], bool) {
     ([w11 * r, -w01 * r, w00 * r], pd)
 }
 
+/// `a b + c d`, the second product rounded, then one fused multiply-add (the kernel's
+/// dot product of two 2-vectors; `mul_add` is correctly rounded on every IEEE-754
+/// machine, so its bits do not depend on the CPU or the vector width).
+#[inline(always)]
+fn dot(a: f64, b: f64, c: f64, d: f64) -> f64 {
+    a.mul_add(b, c * d)
+}
+
+/// `0` if `a`, `b`, `c`, `d` are all finite, NaN otherwise (`y · 0 = 0` exactly for
+/// finite `y`; `∞ · 0` is NaN), in four operations.
+#[inline(always)]
+fn zero4(a: f64, b: f64, c: f64, d: f64) -> f64 {
+    a.mul_add(0.0, b.mul_add(0.0, c.mul_add(0.0, d * 0.0)))
+}
+
 /// `new` if `ok`, else `old`, as a bit mask: LLVM turns `if ok { new } else { a[i] }`
 /// stored back to `a[i]` into a conditional store, and with several of those in a loop
 /// it gives up vectorising it.
@@ -264,7 +279,8 @@ struct LaneConsts {
 /// branch-free code (the loop over lanes vectorises it). The Riccati algebra is that
 /// of [`update_path`] written out for 2 × 2 matrices: `Σ_ν = W⁻¹` and `S⁻¹` by their
 /// adjugates (positive definite iff the leading entry and the determinant are
-/// positive), `P⁺` by the Joseph form, the draw by the Cholesky factor of `P⁺`.
+/// positive), `P⁺` by the Joseph form (with `∂l/∂x = I`: `(Σ_ν/Δt) S⁻¹ P⁻`), the draw
+/// by the Cholesky factor of `P⁺`; products summed by fused multiply-adds.
 ///
 /// `ok` is the conjunction of all the checks, formed with fewer operations than the
 /// first-failure `code` (which the hot loop does not use, so the compiler drops it):
@@ -290,15 +306,17 @@ fn lane_update<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
 
     // P⁻ = F P Fᵀ + Q Δt (F = I + J Δt), Σ_ν = W⁻¹, S = Σ_ν/Δt + H P⁻ Hᵀ.
     let [j00, j01, j10, j11] = x.j;
-    let (f00, f01) = (1.0 + tdt(j00), tdt(j01));
-    let (f10, f11) = (tdt(j10), 1.0 + tdt(j11));
+    // `1 + j Δt` in one rounding.
+    let one_plus = |j: f64| if UNIT_DT { 1.0 + j } else { j.mul_add(dt, 1.0) };
+    let (f00, f01) = (one_plus(j00), tdt(j01));
+    let (f10, f11) = (tdt(j10), one_plus(j11));
     let [p00, p01, p11] = x.p;
-    let (t00, t01) = (f00 * p00 + f01 * p01, f00 * p01 + f01 * p11);
-    let (t10, t11) = (f10 * p00 + f11 * p01, f10 * p01 + f11 * p11);
+    let (t00, t01) = (dot(f00, p00, f01, p01), dot(f00, p01, f01, p11));
+    let (t10, t11) = (dot(f10, p00, f11, p01), dot(f10, p01, f11, p11));
     let [qd00, qd01, qd11] = c.qd;
-    let pm00 = (t00 * f00 + t01 * f01) + qd00;
-    let pm01 = (t00 * f10 + t01 * f11) + qd01;
-    let pm11 = (t10 * f10 + t11 * f11) + qd11;
+    let pm00 = t00.mul_add(f00, t01.mul_add(f01, qd00));
+    let pm01 = t00.mul_add(f10, t01.mul_add(f11, qd01));
+    let pm11 = t10.mul_add(f10, t11.mul_add(f11, qd11));
     let ([s00, s01, s11], w_pd) = if CONST_W {
         c.const_sigma
     } else {
@@ -310,78 +328,89 @@ fn lane_update<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
     let (m00, m01, m10, m11, hph00, hph01, hph11) = if IDENT {
         (pm00, pm01, pm01, pm11, pm00, pm01, pm11)
     } else {
-        let (m00, m01) = (d00 * pm00 + d01 * pm01, d00 * pm01 + d01 * pm11);
-        let (m10, m11) = (d10 * pm00 + d11 * pm01, d10 * pm01 + d11 * pm11);
+        let (m00, m01) = (dot(d00, pm00, d01, pm01), dot(d00, pm01, d01, pm11));
+        let (m10, m11) = (dot(d10, pm00, d11, pm01), dot(d10, pm01, d11, pm11));
         (
             m00,
             m01,
             m10,
             m11,
-            m00 * d00 + m01 * d01,
-            m00 * d10 + m01 * d11,
-            m10 * d10 + m11 * d11,
+            dot(m00, d00, m01, d01),
+            dot(m00, d10, m01, d11),
+            dot(m10, d10, m11, d11),
         )
     };
-    let sg00 = tinv(s00) + hph00;
-    let sg01 = tinv(s01) + hph01;
-    let sg11 = tinv(s11) + hph11;
+    // `Σ_ν/Δt + H P⁻ Hᵀ`, `Σ_ν/Δt` rounded once with the sum.
+    let plus_sd = |s: f64, h: f64| if UNIT_DT { s + h } else { s.mul_add(inv_dt, h) };
+    let sg00 = plus_sd(s00, hph00);
+    let sg01 = plus_sd(s01, hph01);
+    let sg11 = plus_sd(s11, hph11);
     let [l0, l1] = x.l;
     let v = x.v;
     let l_finite = l0 * 0.0 + l1 * 0.0 == 0.0;
 
-    // Kᵀ = S⁻¹ H P⁻ = −S⁻¹ M, ν = Σ_ν g, x̂⁺ = x̂⁻ + K ν, u = G (x̂⁺ − x̂⁻),
-    // A = I − K H = I + K D, P⁺ = A P⁻ Aᵀ + K (Σ_ν/Δt) Kᵀ.
-    let det_s = sg00 * sg11 - sg01 * sg01;
+    // Kᵀ = S⁻¹ H P⁻ = −S⁻¹ M, ν = Σ_ν g, x̂⁺ = x̂⁻ + K ν, u = G (x̂⁺ − x̂⁻).
+    let det_s = sg00.mul_add(sg11, -(sg01 * sg01));
     let s_pd = pivot_ok(sg00) & pivot_ok(det_s);
     let rs = 1.0 / det_s;
     let (i00, i01, i11) = (sg11 * rs, -sg01 * rs, sg00 * rs);
     // kRC = Kᵀ[r][c].
-    let (k00, k01) = (-(i00 * m00 + i01 * m10), -(i00 * m01 + i01 * m11));
-    let (k10, k11) = (-(i01 * m00 + i11 * m10), -(i01 * m01 + i11 * m11));
+    let (k00, k01) = (-dot(i00, m00, i01, m10), -dot(i00, m01, i01, m11));
+    let (k10, k11) = (-dot(i01, m00, i11, m10), -dot(i01, m01, i11, m11));
     let [g0, g1] = x.g;
-    let (nu0, nu1) = (s00 * g0 + s01 * g1, s01 * g0 + s11 * g1);
-    let (dx0, dx1) = (k00 * nu0 + k10 * nu1, k01 * nu0 + k11 * nu1);
+    let (nu0, nu1) = (dot(s00, g0, s01, g1), dot(s01, g0, s11, g1));
+    let (dx0, dx1) = (dot(k00, nu0, k10, nu1), dot(k01, nu0, k11, nu1));
     let [g00, g01, g10, g11] = c.g;
-    let (u0, u1) = (g00 * dx0 + g01 * dx1, g10 * dx0 + g11 * dx1);
+    let (u0, u1) = (dot(g00, dx0, g01, dx1), dot(g10, dx0, g11, dx1));
     let (xp0, xp1) = (x.xm[0] + dx0, x.xm[1] + dx1);
-    let (a00, a01, a10, a11) = if IDENT {
-        (1.0 + k00, k10, k01, 1.0 + k11)
-    } else {
+    // Σ_ν/Δt.
+    let (sd00, sd01, sd11) = (tinv(s00), tinv(s01), tinv(s11));
+    let (pp00, pp01, pp11) = if IDENT {
+        // H = −I: A = I − K H = I − P⁻ S⁻¹ = (Σ_ν/Δt) S⁻¹, formed as that product (no
+        // cancellation in `1 + k` when the update is strong), and P⁺ = A P⁻, its upper
+        // triangle (A P⁻ is symmetric in exact arithmetic).
+        let (a00, a01) = (dot(sd00, i00, sd01, i01), dot(sd00, i01, sd01, i11));
+        let (a10, a11) = (dot(sd01, i00, sd11, i01), dot(sd01, i01, sd11, i11));
         (
-            1.0 + (k00 * d00 + k10 * d10),
-            k00 * d01 + k10 * d11,
-            k01 * d00 + k11 * d10,
-            1.0 + (k01 * d01 + k11 * d11),
+            dot(a00, pm00, a01, pm01),
+            dot(a00, pm01, a01, pm11),
+            dot(a10, pm01, a11, pm11),
+        )
+    } else {
+        // A = I − K H = I + K D, P⁺ = A P⁻ Aᵀ + K (Σ_ν/Δt) Kᵀ (the Joseph form).
+        let a00 = 1.0 + dot(k00, d00, k10, d10);
+        let a01 = dot(k00, d01, k10, d11);
+        let a10 = dot(k01, d00, k11, d10);
+        let a11 = 1.0 + dot(k01, d01, k11, d11);
+        let (e00, e01) = (dot(a00, pm00, a01, pm01), dot(a00, pm01, a01, pm11));
+        let (e10, e11) = (dot(a10, pm00, a11, pm01), dot(a10, pm01, a11, pm11));
+        let (z00, z01) = (dot(sd00, k00, sd01, k10), dot(sd00, k01, sd01, k11));
+        let (z10, z11) = (dot(sd01, k00, sd11, k10), dot(sd01, k01, sd11, k11));
+        (
+            dot(e00, a00, e01, a01) + dot(k00, z00, k10, z10),
+            dot(e00, a10, e01, a11) + dot(k00, z01, k10, z11),
+            dot(e10, a10, e11, a11) + dot(k01, z01, k11, z11),
         )
     };
-    let (sd00, sd01, sd11) = (tinv(s00), tinv(s01), tinv(s11)); // Σ_ν/Δt
-    let (e00, e01) = (a00 * pm00 + a01 * pm01, a00 * pm01 + a01 * pm11);
-    let (e10, e11) = (a10 * pm00 + a11 * pm01, a10 * pm01 + a11 * pm11);
-    let (z00, z01) = (sd00 * k00 + sd01 * k10, sd00 * k01 + sd01 * k11);
-    let (z10, z11) = (sd01 * k00 + sd11 * k10, sd01 * k01 + sd11 * k11);
-    let pp00 = (e00 * a00 + e01 * a01) + (k00 * z00 + k10 * z10);
-    let pp01 = (e00 * a10 + e01 * a11) + (k00 * z01 + k10 * z11);
-    let pp11 = (e10 * a10 + e11 * a11) + (k01 * z01 + k11 * z11);
 
     // The draw x ← x̂⁺ + chol(P⁺) ε: chol(P⁺) = [[√p00, 0], [p01/√p00, √(p11 − p01²/p00)]],
     // with p01/p00 and √p00 side by side (a shorter chain than p01/√p00 after the root).
     let q = pp01 / pp00;
     let r00 = pp00.sqrt();
-    let piv1 = pp11 - pp01 * q;
+    let piv1 = (-pp01).mul_add(q, pp11);
     let r10 = q * r00;
     let r11 = piv1.sqrt();
     let p_pd = pivot_ok(pp00) & pivot_ok(piv1);
     let [ea, eb] = x.eps;
-    let xn0 = xp0 + r00 * ea;
-    let xn1 = (xp1 + r10 * ea) + r11 * eb;
+    let xn0 = r00.mul_add(ea, xp0);
+    let xn1 = r11.mul_add(eb, r10.mul_add(ea, xp1));
 
     // Every check at once: the pivots positive (the smallest of them) and, with the
     // other values that must be finite, finite (`y · 0 = 0` exactly for finite `y`, NaN
     // otherwise, and a NaN pivot fails both tests).
     let min = |a: f64, b: f64| if a < b { a } else { b };
     let pivots = min(min(sg00, det_s), min(pp00, piv1));
-    let zeros = ((sg00 * 0.0 + det_s * 0.0) + (pp00 * 0.0 + piv1 * 0.0))
-        + ((l0 * 0.0 + l1 * 0.0 + v * 0.0) + (xn0 * 0.0 + xn1 * 0.0 + u0 * 0.0 + u1 * 0.0));
+    let zeros = (zero4(sg00, det_s, pp00, piv1) + zero4(l0, l1, v, xn0)) + zero4(xn1, u0, u1, 0.0);
     let ok = w_pd & (pivots > 0.0) & (zeros == 0.0);
 
     // The first failing check, in the order of `update_path`.
@@ -417,10 +446,11 @@ fn lane_update<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
 /// counted again (the caller only looks at the codes of live paths) and are never
 /// observed (statistics and recorded paths skip them).
 ///
-/// The specialisations drop arithmetic whose result is known, and nothing else, so
-/// they give the values of the general kernel: `IDENT` (`∂l/∂x = I` in every lane:
-/// `H P⁻ = −P⁻`, `I − K H = I + K`), `CONST_W` (one `∇²_l V` for the chunk: `Σ_ν`
-/// once, not per lane), `UNIT_DT` (`Δt = 1`: no products with `Δt` or `1/Δt`).
+/// The specialisations drop arithmetic whose result is known: `IDENT` (`∂l/∂x = I` in
+/// every lane: `H P⁻ = −P⁻`, and `P⁺ = (Σ_ν/Δt) S⁻¹ P⁻`, which rounds differently from
+/// the general Joseph form), `CONST_W` (one `∇²_l V` for the chunk: `Σ_ν` once, not
+/// per lane), `UNIT_DT` (`Δt = 1`: no products with `Δt` or `1/Δt`); the last two give
+/// the general kernel's values.
 ///
 /// `inp` holds the chunk's [`Chunk2::buf`] columns. (A function of its own so that
 /// every slice is a separate `noalias` argument: with the slices as locals LLVM would
