@@ -183,3 +183,56 @@ fn lane_kernel_with_a_scalar_residual_is_the_per_path_kernel() {
     };
     compare("m = 2, n = 1", &model, 19, 40);
 }
+
+/// The batched 2-D kernel (`m = n = p = 2`, `closed_loop/riccati2.rs`) writes every
+/// lane's new state in place and restores the lanes that failed: a path that fails a
+/// step keeps the state, covariance and control it had before it, bit for bit, while
+/// the paths that stay live move. (Its rounding is not the per-path kernel's, so this
+/// is checked against the block itself, step by step.)
+#[test]
+fn two_dimensional_kernel_keeps_the_state_of_the_paths_that_fail() {
+    let mut r = Numbers(17);
+    let spec = spec(&mut r, 2, 1.0, 0.6);
+    let f = drift(&mut r, 2);
+    let pot = LogBarrier::new(vec![0.2; 2]).unwrap();
+    let model = ItoModel {
+        spec: &spec,
+        drift: &f,
+        potential: Some(&pot),
+    };
+    let sampler = ClosedLoop::new(&model, true).unwrap();
+    // 300 paths: two full chunks of 128 and a short one.
+    let n = 300;
+    let range = BlockRange {
+        seed: 20261224,
+        first_path: 0,
+        n,
+    };
+    let mut block: ClosedLoopBlock = sampler.init(&model, range);
+    let (mut failed, mut moved) = (0, 0);
+    for k in 0..6 {
+        let before: Vec<Vec<f64>> = {
+            let s = block.raw_state();
+            vec![s.0.to_vec(), s.1.to_vec(), s.2.to_vec()]
+        };
+        let live_before = block.raw_state().3.to_vec();
+        sampler.step(&model, &mut block, k, false).unwrap();
+        let s = block.raw_state();
+        for i in (0..n).filter(|&i| live_before[i]) {
+            let same = [s.0, s.1, s.2].iter().zip(&before).all(|(now, was)| {
+                (0..now.len() / n).all(|c| now[c * n + i].to_bits() == was[c * n + i].to_bits())
+            });
+            if s.3[i] {
+                moved += usize::from(!same);
+            } else {
+                assert!(same, "path {i} failed at step {k} but its state changed");
+                failed += 1;
+            }
+        }
+    }
+    assert!(
+        failed > 0 && failed < n,
+        "the case should fail some paths, not {failed} of {n}"
+    );
+    assert!(moved > 0, "the live paths should move");
+}

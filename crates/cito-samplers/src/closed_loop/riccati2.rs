@@ -10,8 +10,10 @@ use crate::kernels::{split_cols, split_cols_mut};
 use cito_model::traits::LinearizationMut;
 use cito_model::{Drift, Model, ModelSpec, Potential};
 
-/// Paths per chunk of the batched 2-D kernel: its scratch (23 arrays, 23.5 kB) stays in
-/// L1. (It was 64 while the potential's call filled the `∂l/∂x` columns every chunk,
+/// Paths per chunk of the batched 2-D kernel: its scratch (23 + 8 arrays, 31 kB) stays
+/// in a 32 kB L1. (With the two-pass kernel, 64 measured 130.73 instructions per
+/// path-step against 120.2 and 1.05 times the wall time of 128, both with a copy of
+/// the new states that the kernel no longer makes. It was 64 while the potential's call filled the `∂l/∂x` columns every chunk,
 /// whose 4 kB fill at 128 took glibc's `rep stosb` path, counted byte by byte by
 /// callgrind; the lean linearisation no longer writes them. Measured with
 /// `scripts/instructions.sh`: 64 → 143.65, 128 → 135.51, 256 → 131.50 per path-step;
@@ -50,6 +52,9 @@ impl Consts2 {
 #[derive(Debug, Clone)]
 pub(super) struct Chunk2 {
     buf: Vec<f64>,
+    /// The lanes between [`lane_predict`] and [`lane_draw`]: `MID_COLS` columns of
+    /// stride `len` (`x̂⁺`, the old packed `P` and `u`, the check).
+    mid: Vec<f64>,
     pub(super) code: Vec<u64>,
 }
 
@@ -66,11 +71,14 @@ const C_V: usize = 16;
 const C_G: usize = 17;
 const C_W: usize = 19;
 const COLS: usize = 23;
+/// Columns of [`Chunk2::mid`].
+const MID_COLS: usize = 8;
 
 impl Chunk2 {
     pub(super) fn new() -> Self {
         Chunk2 {
             buf: vec![0.0; COLS * CHUNK],
+            mid: vec![0.0; MID_COLS * CHUNK],
             code: vec![0; CHUNK],
         }
     }
@@ -162,9 +170,19 @@ pub(super) fn chunk_2x2<M: Model>(
         (true, true, false) => riccati_lanes::<true, true, false>,
         (true, true, true) => riccati_lanes::<true, true, true>,
     };
+    let [m0, m1, m2, m3, m4, m5, m6, m7] =
+        split_cols_mut::<MID_COLS>(&mut sc.mid[..MID_COLS * len], len);
     kernel(
         c,
         &sc.buf[..COLS * len],
+        m0,
+        m1,
+        m2,
+        m3,
+        m4,
+        m5,
+        m6,
+        m7,
         ea,
         eb,
         xa,
@@ -182,6 +200,14 @@ pub(super) fn chunk_2x2<M: Model>(
 type Kernel = fn(
     &Consts2,
     &[f64],
+    &mut [f64],
+    &mut [f64],
+    &mut [f64],
+    &mut [f64],
+    &mut [f64],
+    &mut [f64],
+    &mut [f64],
+    &mut [f64],
     &[f64],
     &[f64],
     &mut [f64],
@@ -220,15 +246,6 @@ fn zero4(a: f64, b: f64, c: f64, d: f64) -> f64 {
     a.mul_add(0.0, b.mul_add(0.0, c.mul_add(0.0, d * 0.0)))
 }
 
-/// `new` if `ok`, else `old`, as a bit mask: LLVM turns `if ok { new } else { a[i] }`
-/// stored back to `a[i]` into a conditional store, and with several of those in a loop
-/// it gives up vectorising it.
-#[inline(always)]
-fn blend(ok: bool, new: f64, old: f64) -> f64 {
-    let m = u64::from(ok).wrapping_neg();
-    f64::from_bits((new.to_bits() & m) | (old.to_bits() & !m))
-}
-
 /// The inputs of one lane's update: the model's outputs at the lane's state (the
 /// [`Chunk2::buf`] columns), its covariance and its two normals.
 #[derive(Debug, Clone, Copy)]
@@ -256,11 +273,21 @@ struct LaneIn {
 #[derive(Debug, Clone, Copy)]
 struct LaneOut {
     xn: [f64; 2],
-    pp: [f64; 3],
-    u: [f64; 2],
     /// Every check passed (cheaply combined; see [`lane_update`]).
     ok: bool,
     /// The first failing check's code (0 if none), for the cold path.
+    code: u64,
+}
+
+/// One lane after the update, before the draw ([`lane_predict`]'s results).
+#[derive(Debug, Clone, Copy)]
+struct LaneMid {
+    xp: [f64; 2],
+    pp: [f64; 3],
+    u: [f64; 2],
+    /// `0` if `W` and `S` are positive definite and `l`, `V`, `u` finite, else NaN.
+    check: f64,
+    /// The first failing check's code so far (0 if none), for the cold path.
     code: u64,
 }
 
@@ -275,7 +302,17 @@ struct LaneConsts {
     const_sigma: ([f64; 3], bool),
 }
 
-/// The prediction, update, control and draw of one lane, in straight-line,
+/// The prediction, update, control and draw of one lane: [`lane_predict`], then
+/// [`lane_draw`].
+#[inline(always)]
+fn lane_update<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
+    c: &LaneConsts,
+    x: &LaneIn,
+) -> LaneOut {
+    lane_draw(&lane_predict::<IDENT, CONST_W, UNIT_DT>(c, x), x.eps)
+}
+
+/// The prediction, update and control of one lane, in straight-line,
 /// branch-free code (the loop over lanes vectorises it). The Riccati algebra is that
 /// of [`update_path`] written out for 2 × 2 matrices: `Σ_ν = W⁻¹` and `S⁻¹` by their
 /// adjugates (positive definite iff the leading entry and the determinant are
@@ -291,10 +328,10 @@ struct LaneConsts {
 ///
 /// [`update_path`]: super::general::update_path
 #[inline(always)]
-fn lane_update<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
+fn lane_predict<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
     c: &LaneConsts,
     x: &LaneIn,
-) -> LaneOut {
+) -> LaneMid {
     let (dt, inv_dt) = if UNIT_DT {
         (1.0, 1.0)
     } else {
@@ -393,27 +430,18 @@ fn lane_update<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
         )
     };
 
-    // The draw x ← x̂⁺ + chol(P⁺) ε: chol(P⁺) = [[√p00, 0], [p01/√p00, √(p11 − p01²/p00)]],
-    // with p01/p00 and √p00 side by side (a shorter chain than p01/√p00 after the root).
-    let q = pp01 / pp00;
-    let r00 = pp00.sqrt();
-    let piv1 = (-pp01).mul_add(q, pp11);
-    let r10 = q * r00;
-    let r11 = piv1.sqrt();
-    let p_pd = pivot_ok(pp00) & pivot_ok(piv1);
-    let [ea, eb] = x.eps;
-    let xn0 = r00.mul_add(ea, xp0);
-    let xn1 = r11.mul_add(eb, r10.mul_add(ea, xp1));
+    // The checks so far: the pivots of `W` and `S` positive and, with the other values
+    // that must be finite, finite (`y · 0 = 0` exactly for finite `y`, NaN otherwise,
+    // and a NaN pivot fails both tests).
+    let zeros = zero4(sg00, det_s, l0, l1) + zero4(v, u0, u1, 0.0);
+    let check = if w_pd & (min(sg00, det_s) > 0.0) {
+        zeros
+    } else {
+        f64::NAN
+    };
 
-    // Every check at once: the pivots positive (the smallest of them) and, with the
-    // other values that must be finite, finite (`y · 0 = 0` exactly for finite `y`, NaN
-    // otherwise, and a NaN pivot fails both tests).
-    let min = |a: f64, b: f64| if a < b { a } else { b };
-    let pivots = min(min(sg00, det_s), min(pp00, piv1));
-    let zeros = (zero4(sg00, det_s, pp00, piv1) + zero4(l0, l1, v, xn0)) + zero4(xn1, u0, u1, 0.0);
-    let ok = w_pd & (pivots > 0.0) & (zeros == 0.0);
-
-    // The first failing check, in the order of `update_path`.
+    // The first failing check, in the order of `update_path` (the draw's in
+    // [`lane_draw`]).
     let mut cd = if w_pd { 0 } else { CODE_NOT_PD };
     cd = if v.is_infinite() { CODE_DOMAIN } else { cd };
     cd = if v.is_nan() | !l_finite {
@@ -423,28 +451,63 @@ fn lane_update<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
     };
     let out_finite =
         xp0 * 0.0 + xp1 * 0.0 + pp00 * 0.0 + pp01 * 0.0 + pp11 * 0.0 + u0 * 0.0 + u1 * 0.0 == 0.0;
-    let xn_finite = xn0 * 0.0 + xn1 * 0.0 == 0.0;
     let cd = first_failure(cd, !s_pd, CODE_NOT_PD);
-    let cd = first_failure(cd, !out_finite, CODE_NON_FINITE);
-    let cd = first_failure(cd, !p_pd, CODE_NOT_PD);
+    let code = first_failure(cd, !out_finite, CODE_NON_FINITE);
+    LaneMid {
+        xp: [xp0, xp1],
+        pp: [pp00, pp01, pp11],
+        u: [u0, u1],
+        check,
+        code,
+    }
+}
+
+/// The smaller of `a` and `b` (`b` if either is NaN: the callers catch NaN apart).
+#[inline(always)]
+fn min(a: f64, b: f64) -> f64 {
+    if a < b { a } else { b }
+}
+
+/// The draw of one lane after [`lane_predict`]: `x ← x̂⁺ + chol(P⁺) ε`, and every
+/// check at once.
+#[inline(always)]
+fn lane_draw(mid: &LaneMid, eps: [f64; 2]) -> LaneOut {
+    let [xp0, xp1] = mid.xp;
+    let [pp00, pp01, pp11] = mid.pp;
+    // chol(P⁺) = [[√p00, 0], [p01/√p00, √(p11 − p01²/p00)]], with p01/p00 and √p00
+    // side by side (a shorter chain than p01/√p00 after the root).
+    let q = pp01 / pp00;
+    let r00 = pp00.sqrt();
+    let piv1 = (-pp01).mul_add(q, pp11);
+    let r10 = q * r00;
+    let r11 = piv1.sqrt();
+    let p_pd = pivot_ok(pp00) & pivot_ok(piv1);
+    let [ea, eb] = eps;
+    let xn0 = r00.mul_add(ea, xp0);
+    let xn1 = r11.mul_add(eb, r10.mul_add(ea, xp1));
+
+    let zeros = mid.check + zero4(pp00, piv1, xn0, xn1);
+    let ok = (min(pp00, piv1) > 0.0) & (zeros == 0.0);
+    let xn_finite = xn0 * 0.0 + xn1 * 0.0 == 0.0;
+    let cd = first_failure(mid.code, !p_pd, CODE_NOT_PD);
     let code = first_failure(cd, !xn_finite, CODE_NON_FINITE);
     LaneOut {
         xn: [xn0, xn1],
-        pp: [pp00, pp01, pp11],
-        u: [u0, u1],
         ok,
         code,
     }
 }
 
-/// Every lane of a chunk through [`lane_update`] in one loop, the state kept in
-/// registers from the model's outputs to the new state; the lanes that passed every
-/// check take their new state, and `code` gets 0 for them. The others keep their state
-/// and get the code of their first failing check from a (rare, cold) second
-/// evaluation of the same lane. Dead paths are not masked here (a `bool` mask in the
-/// loop stops the vectoriser): they run on from their last good state, are never
-/// counted again (the caller only looks at the codes of live paths) and are never
-/// observed (statistics and recorded paths skip them).
+/// Every lane of a chunk through [`lane_update`] in two loops: [`lane_predict`],
+/// which writes `P⁺` and `u` in place (the old values and `x̂⁺` into the `mid`
+/// columns), then [`lane_draw`], which writes the new `x` (each loop's dependency
+/// chain is half the one of a fused loop, so the out-of-order window overlaps more
+/// lanes). If every lane passed every check, every `code` is 0. Otherwise (rare) the
+/// failed lanes get their old state back and the code of their first failing check
+/// from a cold second evaluation of the same lane. Dead paths are not masked here (a
+/// `bool` mask in the loop stops the vectoriser): they run on from their last good
+/// state, are never counted again (the caller only looks at the codes of live paths)
+/// and are never observed (statistics and recorded paths skip them).
 ///
 /// The specialisations drop arithmetic whose result is known: `IDENT` (`∂l/∂x = I` in
 /// every lane: `H P⁻ = −P⁻`, and `P⁺ = (Σ_ν/Δt) S⁻¹ P⁻`, which rounds differently from
@@ -459,6 +522,14 @@ fn lane_update<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
 fn riccati_lanes<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
     c: &Consts2,
     inp: &[f64],
+    xp0: &mut [f64],
+    xp1: &mut [f64],
+    old_p00: &mut [f64],
+    old_p01: &mut [f64],
+    old_p11: &mut [f64],
+    old_u0: &mut [f64],
+    old_u1: &mut [f64],
+    check: &mut [f64],
     ea: &[f64],
     eb: &[f64],
     xa: &mut [f64],
@@ -523,32 +594,62 @@ fn riccati_lanes<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
             }
         }};
     }
+    // The `mid` columns: `x̂⁺` (then the draw) and the check, and the lanes' old `P`
+    // and `u`, kept for the rare failed lane.
+    let (xp0, xp1, check) = (&mut xp0[..len], &mut xp1[..len], &mut check[..len]);
+    let (old_p00, old_p01, old_p11) = (
+        &mut old_p00[..len],
+        &mut old_p01[..len],
+        &mut old_p11[..len],
+    );
+    let (old_u0, old_u1) = (&mut old_u0[..len], &mut old_u1[..len]);
+    // Two passes, the prediction and update of every lane, then every draw: each
+    // loop's dependency chain (through the division by `det S`, then through the
+    // division and root of the draw's Cholesky factor) is half as long, so the
+    // out-of-order window overlaps more lanes. Every lane's new state is written in
+    // place with plain stores (keeping a failed lane's state by a select stored back
+    // in place would be a masked store, `vpmaskmovq`, slow on AMD's Zen 2: a closed-loop
+    // run took 1.46 times as long with them); the cold path restores the failed ones.
+    for i in 0..len {
+        let m = lane_predict::<IDENT, CONST_W, UNIT_DT>(&lc, &lane_in!(i));
+        [old_p00[i], old_p01[i], old_p11[i]] = [c00[i], c01[i], c11[i]];
+        [old_u0[i], old_u1[i]] = [ua[i], ub[i]];
+        [xp0[i], xp1[i]] = m.xp;
+        [c00[i], c01[i], c11[i]] = m.pp;
+        [ua[i], ub[i]] = m.u;
+        check[i] = m.check;
+    }
     let mut any_bad = false;
     for i in 0..len {
-        let o = lane_update::<IDENT, CONST_W, UNIT_DT>(&lc, &lane_in!(i));
-        let ok = o.ok;
-        any_bad |= !ok;
-        code[i] = u64::from(!ok);
-        xa[i] = blend(ok, o.xn[0], xa[i]);
-        xb[i] = blend(ok, o.xn[1], xb[i]);
-        c00[i] = blend(ok, o.pp[0], c00[i]);
-        c01[i] = blend(ok, o.pp[1], c01[i]);
-        c11[i] = blend(ok, o.pp[2], c11[i]);
-        ua[i] = blend(ok, o.u[0], ua[i]);
-        ub[i] = blend(ok, o.u[1], ub[i]);
+        let m = LaneMid {
+            xp: [xp0[i], xp1[i]],
+            pp: [c00[i], c01[i], c11[i]],
+            u: [ua[i], ub[i]],
+            check: check[i],
+            code: 0,
+        };
+        let o = lane_draw(&m, [ea[i], eb[i]]);
+        [xa[i], xb[i]] = o.xn;
+        any_bad |= !o.ok;
+        code[i] = u64::from(!o.ok);
     }
-    if any_bad {
-        // The failed lanes kept their covariance: the same evaluation again, for the
-        // code of the first failing check.
-        for i in 0..len {
-            if code[i] != 0 {
-                let o = lane_update::<IDENT, CONST_W, UNIT_DT>(&lc, &lane_in!(i));
-                // (0 only with a non-finite normal, which the generator never gives.)
-                code[i] = if o.code != 0 { o.code } else { CODE_NON_FINITE };
-            }
+    if !any_bad {
+        return false;
+    }
+    // A lane failed (rare): it gets its old state back (`x` from the chunk's copy in
+    // `inp`), and the same evaluation again gives the code of its first failing check.
+    let (x0s, x1s) = (at(C_X), at(C_X + 1));
+    for i in 0..len {
+        if code[i] != 0 {
+            [xa[i], xb[i]] = [x0s[i], x1s[i]];
+            [c00[i], c01[i], c11[i]] = [old_p00[i], old_p01[i], old_p11[i]];
+            [ua[i], ub[i]] = [old_u0[i], old_u1[i]];
+            let o = lane_update::<IDENT, CONST_W, UNIT_DT>(&lc, &lane_in!(i));
+            // (0 only with a non-finite normal, which the generator never gives.)
+            code[i] = if o.code != 0 { o.code } else { CODE_NON_FINITE };
         }
     }
-    any_bad
+    true
 }
 
 impl ClosedLoopBlock {
