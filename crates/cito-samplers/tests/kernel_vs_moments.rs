@@ -268,7 +268,8 @@ impl cito_model::Potential for Skewed {
 }
 
 /// The 2-D kernel's variants for `Δt ≠ 1`, for a non-identity `∂l/∂x` with a
-/// constant and with a varying `∇²V`, and for a potential with only scalar methods.
+/// constant and with a varying `∇²V`, and for a potential with only scalar methods
+/// (also with an indefinite `∇²V`, which must fail every update).
 #[test]
 fn two_dimensional_variants_match_reference() {
     use cito_model::drift::LimitCycle;
@@ -307,11 +308,28 @@ fn two_dimensional_variants_match_reference() {
             d: [0.1, 0.2],
             w: [500.0, -40.0, -40.0, 200.0],
         };
+        // `∇²V` indefinite at every point: every update fails (not positive definite),
+        // in the kernel as in the reference.
+        let saddle = Skewed {
+            w: [500.0, -40.0, -40.0, -200.0],
+            ..skewed
+        };
         let mut ok = 0;
         for k in [0, 3, 60] {
             for x in &states {
                 for p in covariances_2d() {
                     let label = format!("Δt = {dt}");
+                    assert!(!check_one(
+                        &format!("{label}, saddle"),
+                        &ItoModel {
+                            spec: &spec,
+                            drift: &drift,
+                            potential: Some(&saddle),
+                        },
+                        k,
+                        x,
+                        &p,
+                    ));
                     ok += usize::from(check_one(
                         &format!("{label}, quadratic"),
                         &ItoModel {

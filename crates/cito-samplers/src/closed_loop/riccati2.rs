@@ -47,13 +47,13 @@ impl Consts2 {
 }
 
 /// Scratch of the batched 2-D kernel for one chunk of `len ≤ CHUNK` paths: the
-/// model's outputs (`COLS` structure-of-arrays columns of stride `len`, see the `C_*`
+/// model's outputs (`COLS` structure-of-arrays columns of stride [`CHUNK`], see the `C_*`
 /// column indices) and the per-lane failure codes.
 #[derive(Debug, Clone)]
 pub(super) struct Chunk2 {
     buf: Vec<f64>,
     /// The lanes between [`lane_predict`] and [`lane_draw`]: `MID_COLS` columns of
-    /// stride `len` (`x̂⁺`, the old packed `P` and `u`, the check).
+    /// stride [`CHUNK`] (`x̂⁺`, the old packed `P` and `u`, the check).
     mid: Vec<f64>,
     pub(super) code: Vec<u64>,
 }
@@ -93,6 +93,17 @@ pub(super) struct Lanes2<'a> {
     pub(super) eps: [&'a [f64]; 2],
 }
 
+/// The first `len` entries of each of the first `K` columns (stride [`CHUNK`]) of `buf`.
+#[inline(always)]
+fn chunk_cols_mut<const K: usize>(buf: &mut [f64], len: usize) -> [&mut [f64]; K] {
+    let mut rest = &mut buf[..K * CHUNK];
+    std::array::from_fn(|_| {
+        let (col, tail) = std::mem::take(&mut rest).split_at_mut(CHUNK);
+        rest = tail;
+        &mut col[..len]
+    })
+}
+
 /// `a > 0` and finite: a Cholesky pivot that passes.
 #[inline(always)]
 fn pivot_ok(a: f64) -> bool {
@@ -119,31 +130,39 @@ pub(super) fn chunk_2x2<M: Model>(
         eps: [ea, eb],
     } = st;
     let len = xa.len();
-    let buf = &mut sc.buf[..COLS * len];
-    let col = |c: usize| c * len;
-    buf[col(C_X)..col(C_X + 1)].copy_from_slice(xa);
-    buf[col(C_X + 1)..col(C_X + 2)].copy_from_slice(xb);
+    assert!((1..=CHUNK).contains(&len), "a chunk has 1 ..= CHUNK paths");
+    // Every column has stride CHUNK, so that the kernel finds each at a constant
+    // offset from one pointer. A short chunk (the last of a block) is padded with
+    // copies of its last state: the model evaluates CHUNK points, the kernel reads
+    // the first `len`.
+    let buf = &mut sc.buf[..COLS * CHUNK];
+    let col = |c: usize| c * CHUNK;
+    for (c, xs) in [(C_X, &*xa), (C_X + 1, &*xb)] {
+        let column = &mut buf[col(c)..col(c + 1)];
+        column[..len].copy_from_slice(xs);
+        column[len..].fill(xs[len - 1]);
+    }
     {
         let (head, tail) = buf.split_at_mut(col(C_F));
         let (f, jac) = tail[..col(C_XM - C_F)].split_at_mut(col(C_JAC - C_F));
         model
             .drift()
-            .eval_jacobian_block(spec.time(k), &head[col(C_X)..], len, f, jac);
+            .eval_jacobian_block(spec.time(k), &head[col(C_X)..], CHUNK, f, jac);
     }
     {
         let (head, tail) = buf.split_at_mut(col(C_XM));
-        let [m0, m1] = split_cols_mut::<2>(tail, len);
-        let [x0, x1] = split_cols::<2>(&head[col(C_X)..], len);
-        let [f0, f1] = split_cols::<2>(&head[col(C_F)..], len);
+        let [m0, m1] = split_cols_mut::<2>(tail, CHUNK);
+        let [x0, x1] = split_cols::<2>(&head[col(C_X)..], CHUNK);
+        let [f0, f1] = split_cols::<2>(&head[col(C_F)..], CHUNK);
         let dt = c.dt;
         if dt == 1.0 {
             // `f · 1 = f` exactly: the same values without the products.
-            for i in 0..len {
+            for i in 0..CHUNK {
                 m0[i] = x0[i] + f0[i];
                 m1[i] = x1[i] + f1[i];
             }
         } else {
-            for i in 0..len {
+            for i in 0..CHUNK {
                 m0[i] = x0[i] + f0[i] * dt;
                 m1[i] = x1[i] + f1[i] * dt;
             }
@@ -158,7 +177,7 @@ pub(super) fn chunk_2x2<M: Model>(
         let out = LinearizationMut { l, dl, v, g, w };
         // Lean: the kernel reads `∂l/∂x` only without `identity_jacobian` and `∇²V`
         // only at the first lane with `constant_hessian`.
-        pot.linearize_block_lean(spec.at(k + 1), 2, &head[col(C_XM)..], len, out)
+        pot.linearize_block_lean(spec.at(k + 1), 2, &head[col(C_XM)..], CHUNK, out)
     };
     let kernel: Kernel = match (shape.identity_jacobian, shape.constant_hessian, c.dt == 1.0) {
         (false, false, false) => riccati_lanes::<false, false, false>,
@@ -170,19 +189,10 @@ pub(super) fn chunk_2x2<M: Model>(
         (true, true, false) => riccati_lanes::<true, true, false>,
         (true, true, true) => riccati_lanes::<true, true, true>,
     };
-    let [m0, m1, m2, m3, m4, m5, m6, m7] =
-        split_cols_mut::<MID_COLS>(&mut sc.mid[..MID_COLS * len], len);
     kernel(
         c,
-        &sc.buf[..COLS * len],
-        m0,
-        m1,
-        m2,
-        m3,
-        m4,
-        m5,
-        m6,
-        m7,
+        &sc.buf,
+        &mut sc.mid,
         ea,
         eb,
         xa,
@@ -201,13 +211,6 @@ type Kernel = fn(
     &Consts2,
     &[f64],
     &mut [f64],
-    &mut [f64],
-    &mut [f64],
-    &mut [f64],
-    &mut [f64],
-    &mut [f64],
-    &mut [f64],
-    &mut [f64],
     &[f64],
     &[f64],
     &mut [f64],
@@ -221,14 +224,28 @@ type Kernel = fn(
 ) -> bool;
 
 /// `Σ_ν = W⁻¹` of a symmetric 2 × 2 `W = [[w00, w01], [w01, w11]]` by its adjugate,
-/// and whether `W` is positive definite (leading entry and determinant positive and
-/// finite: the pivots of its Cholesky factor).
+/// whether `W` is positive definite (leading entry and determinant positive and
+/// finite: the pivots of its Cholesky factor), and the same test as one number: the
+/// smaller pivot if both are finite, NaN otherwise (`> 0` iff positive definite).
 #[inline(always)]
-fn sigma_of(w00: f64, w01: f64, w11: f64) -> ([f64; 3], bool) {
+fn sigma_of(w00: f64, w01: f64, w11: f64) -> Sigma {
     let det = w00 * w11 - w01 * w01;
     let pd = pivot_ok(w00) & pivot_ok(det);
     let r = 1.0 / det;
-    ([w11 * r, -w01 * r, w00 * r], pd)
+    Sigma {
+        s: [w11 * r, -w01 * r, w00 * r],
+        pd,
+        pivot: min(w00, det) + (w00 * 0.0 + det * 0.0),
+    }
+}
+
+/// [`sigma_of`]'s results.
+#[derive(Debug, Clone, Copy)]
+struct Sigma {
+    /// Packed `Σ_ν`: (0,0), (0,1), (1,1).
+    s: [f64; 3],
+    pd: bool,
+    pivot: f64,
 }
 
 /// `a b + c d`, the second product rounded, then one fused multiply-add (the kernel's
@@ -285,7 +302,8 @@ struct LaneMid {
     xp: [f64; 2],
     pp: [f64; 3],
     u: [f64; 2],
-    /// `0` if `W` and `S` are positive definite and `l`, `V`, `u` finite, else NaN.
+    /// `> 0` iff `W` and `S` are positive definite and `l`, `V`, `u` finite (the
+    /// smaller pivot of `S`, or NaN).
     check: f64,
     /// The first failing check's code so far (0 if none), for the cold path.
     code: u64,
@@ -299,7 +317,7 @@ struct LaneConsts {
     qd: [f64; 3],
     g: [f64; 4],
     /// `Σ_ν` and whether `W` is positive definite, when `CONST_W`.
-    const_sigma: ([f64; 3], bool),
+    const_sigma: Sigma,
 }
 
 /// The prediction, update, control and draw of one lane: [`lane_predict`], then
@@ -309,7 +327,8 @@ fn lane_update<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
     c: &LaneConsts,
     x: &LaneIn,
 ) -> LaneOut {
-    lane_draw(&lane_predict::<IDENT, CONST_W, UNIT_DT>(c, x), x.eps)
+    let m = lane_predict::<IDENT, CONST_W, UNIT_DT>(c, x);
+    lane_draw(m.xp, m.pp, m.check, m.code, x.eps)
 }
 
 /// The prediction, update and control of one lane, in straight-line,
@@ -319,12 +338,9 @@ fn lane_update<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
 /// positive), `P⁺` by the Joseph form (with `∂l/∂x = I`: `(Σ_ν/Δt) S⁻¹ P⁻`), the draw
 /// by the Cholesky factor of `P⁺`; products summed by fused multiply-adds.
 ///
-/// `ok` is the conjunction of all the checks, formed with fewer operations than the
-/// first-failure `code` (which the hot loop does not use, so the compiler drops it):
-/// with `chol(P⁺)` passing, `P⁺` is finite (a non-finite `p01` or `p11` makes the
-/// second pivot `−∞` or NaN), and with finite normals (they always are) a finite draw
-/// means a finite `x̂⁺`, so of the non-finiteness checks only those of the pivots, `l`,
-/// `V`, the draw and `u` are needed.
+/// The checks are formed twice: as one number, `check` (see [`LaneMid`]), from which
+/// [`lane_draw`] forms `ok`, and as the first-failure `code`, which the hot loop does
+/// not use (so the compiler drops it).
 ///
 /// [`update_path`]: super::general::update_path
 #[inline(always)]
@@ -354,7 +370,11 @@ fn lane_predict<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
     let pm00 = t00.mul_add(f00, t01.mul_add(f01, qd00));
     let pm01 = t00.mul_add(f10, t01.mul_add(f11, qd01));
     let pm11 = t10.mul_add(f10, t11.mul_add(f11, qd11));
-    let ([s00, s01, s11], w_pd) = if CONST_W {
+    let Sigma {
+        s: [s00, s01, s11],
+        pd: w_pd,
+        pivot: w_pivot,
+    } = if CONST_W {
         c.const_sigma
     } else {
         let [w00, w01, w10, w11] = x.w;
@@ -430,15 +450,13 @@ fn lane_predict<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
         )
     };
 
-    // The checks so far: the pivots of `W` and `S` positive and, with the other values
-    // that must be finite, finite (`y · 0 = 0` exactly for finite `y`, NaN otherwise,
-    // and a NaN pivot fails both tests).
+    // The checks so far in one number: the smaller pivot of `S` if `W` is positive
+    // definite and the values that must be finite are (`y · 0 = 0` exactly for
+    // finite `y`, NaN otherwise; a NaN pivot is in `zeros` too), NaN otherwise. So
+    // `check > 0` iff every check so far passed. (No select: with one, LLVM loads
+    // `l` and `V` only where `W` passed, by masked loads.)
     let zeros = zero4(sg00, det_s, l0, l1) + zero4(v, u0, u1, 0.0);
-    let check = if w_pd & (min(sg00, det_s) > 0.0) {
-        zeros
-    } else {
-        f64::NAN
-    };
+    let check = min(min(sg00, det_s), w_pivot) + zeros;
 
     // The first failing check, in the order of `update_path` (the draw's in
     // [`lane_draw`]).
@@ -468,12 +486,18 @@ fn min(a: f64, b: f64) -> f64 {
     if a < b { a } else { b }
 }
 
-/// The draw of one lane after [`lane_predict`]: `x ← x̂⁺ + chol(P⁺) ε`, and every
-/// check at once.
+/// The draw of one lane after [`lane_predict`] (its `x̂⁺`, `P⁺`, `check` and `code`):
+/// `x ← x̂⁺ + chol(P⁺) ε`, and every check at once.
+///
+/// `ok` is the conjunction of all the checks, formed with fewer operations than the
+/// first-failure `code`: with `chol(P⁺)` passing, `P⁺` is finite (a non-finite `p01`
+/// or `p11` makes the second pivot `−∞` or NaN), and with finite normals (they always
+/// are) a finite draw means a finite `x̂⁺`, so of the non-finiteness checks only those
+/// of the pivots, `l`, `V`, the draw and `u` are needed.
 #[inline(always)]
-fn lane_draw(mid: &LaneMid, eps: [f64; 2]) -> LaneOut {
-    let [xp0, xp1] = mid.xp;
-    let [pp00, pp01, pp11] = mid.pp;
+fn lane_draw(xp: [f64; 2], pp: [f64; 3], check: f64, code: u64, eps: [f64; 2]) -> LaneOut {
+    let [xp0, xp1] = xp;
+    let [pp00, pp01, pp11] = pp;
     // chol(P⁺) = [[√p00, 0], [p01/√p00, √(p11 − p01²/p00)]], with p01/p00 and √p00
     // side by side (a shorter chain than p01/√p00 after the root).
     let q = pp01 / pp00;
@@ -486,10 +510,11 @@ fn lane_draw(mid: &LaneMid, eps: [f64; 2]) -> LaneOut {
     let xn0 = r00.mul_add(ea, xp0);
     let xn1 = r11.mul_add(eb, r10.mul_add(ea, xp1));
 
-    let zeros = mid.check + zero4(pp00, piv1, xn0, xn1);
-    let ok = (min(pp00, piv1) > 0.0) & (zeros == 0.0);
+    // A NaN `check` makes the minimum NaN (`min` gives its second argument then); a NaN
+    // pivot of `P⁺` is caught by the zeros.
+    let ok = (min(min(pp00, piv1), check) > 0.0) & (zero4(pp00, piv1, xn0, xn1) == 0.0);
     let xn_finite = xn0 * 0.0 + xn1 * 0.0 == 0.0;
-    let cd = first_failure(mid.code, !p_pd, CODE_NOT_PD);
+    let cd = first_failure(code, !p_pd, CODE_NOT_PD);
     let code = first_failure(cd, !xn_finite, CODE_NON_FINITE);
     LaneOut {
         xn: [xn0, xn1],
@@ -515,21 +540,18 @@ fn lane_draw(mid: &LaneMid, eps: [f64; 2]) -> LaneOut {
 /// per lane), `UNIT_DT` (`Δt = 1`: no products with `Δt` or `1/Δt`); the last two give
 /// the general kernel's values.
 ///
-/// `inp` holds the chunk's [`Chunk2::buf`] columns. (A function of its own so that
-/// every slice is a separate `noalias` argument: with the slices as locals LLVM would
-/// need a run-time alias check per pair and gives up.)
+/// `inp` and `mid` are the chunk's [`Chunk2::buf`] and [`Chunk2::mid`]: columns of
+/// stride [`CHUNK`], so each column is a constant offset from one of two pointers and
+/// LLVM sees that they do not overlap. (A function of its own so that `inp`, `mid` and
+/// the block's state slices are separate `noalias` arguments: as locals LLVM would
+/// need a run-time alias check per pair and gives up. With every column a slice of
+/// its own, 2026-12-24, the 20 pointers did not fit the 16 registers: 11 reloads from
+/// the stack per 4 lanes, and 41.3 instructions per path-step against 34.4 now.)
 #[inline(never)]
 fn riccati_lanes<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
     c: &Consts2,
     inp: &[f64],
-    xp0: &mut [f64],
-    xp1: &mut [f64],
-    old_p00: &mut [f64],
-    old_p01: &mut [f64],
-    old_p11: &mut [f64],
-    old_u0: &mut [f64],
-    old_u1: &mut [f64],
-    check: &mut [f64],
+    mid: &mut [f64],
     ea: &[f64],
     eb: &[f64],
     xa: &mut [f64],
@@ -542,7 +564,10 @@ fn riccati_lanes<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
     code: &mut [u64],
 ) -> bool {
     let len = code.len();
-    let at = |k: usize| &inp[k * len..(k + 1) * len];
+    assert!(len <= CHUNK, "a chunk has at most CHUNK paths");
+    // Columns of stride CHUNK: each at a constant offset from `inp`.
+    let inp = &inp[..COLS * CHUNK];
+    let at = |k: usize| &inp[k * CHUNK..k * CHUNK + len];
     let (w00s, w01s, w10s, w11s) = (at(C_W), at(C_W + 1), at(C_W + 2), at(C_W + 3));
     let lc = LaneConsts {
         dt: c.dt,
@@ -552,7 +577,11 @@ fn riccati_lanes<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
         const_sigma: if CONST_W && len > 0 {
             sigma_of(w00s[0], 0.5 * (w01s[0] + w10s[0]), w11s[0])
         } else {
-            ([0.0; 3], true)
+            Sigma {
+                s: [0.0; 3],
+                pd: true,
+                pivot: f64::INFINITY,
+            }
         },
     };
     let (d00s, d01s, d10s, d11s) = (at(C_DL), at(C_DL + 1), at(C_DL + 2), at(C_DL + 3));
@@ -594,15 +623,10 @@ fn riccati_lanes<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
             }
         }};
     }
-    // The `mid` columns: `x̂⁺` (then the draw) and the check, and the lanes' old `P`
-    // and `u`, kept for the rare failed lane.
-    let (xp0, xp1, check) = (&mut xp0[..len], &mut xp1[..len], &mut check[..len]);
-    let (old_p00, old_p01, old_p11) = (
-        &mut old_p00[..len],
-        &mut old_p01[..len],
-        &mut old_p11[..len],
-    );
-    let (old_u0, old_u1) = (&mut old_u0[..len], &mut old_u1[..len]);
+    // The `mid` columns: `x̂⁺` and the check, and the lanes' old `P` and `u`, kept for
+    // the rare failed lane (stride CHUNK, like `inp`).
+    let [xp0, xp1, old_p00, old_p01, old_p11, old_u0, old_u1, check] =
+        chunk_cols_mut::<MID_COLS>(mid, len);
     // Two passes, the prediction and update of every lane, then every draw: each
     // loop's dependency chain (through the division by `det S`, then through the
     // division and root of the draw's Cholesky factor) is half as long, so the
@@ -611,9 +635,9 @@ fn riccati_lanes<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
     // in place would be a masked store, `vpmaskmovq`, slow on AMD's Zen 2: a closed-loop
     // run took 1.46 times as long with them); the cold path restores the failed ones.
     for i in 0..len {
-        let m = lane_predict::<IDENT, CONST_W, UNIT_DT>(&lc, &lane_in!(i));
         [old_p00[i], old_p01[i], old_p11[i]] = [c00[i], c01[i], c11[i]];
         [old_u0[i], old_u1[i]] = [ua[i], ub[i]];
+        let m = lane_predict::<IDENT, CONST_W, UNIT_DT>(&lc, &lane_in!(i));
         [xp0[i], xp1[i]] = m.xp;
         [c00[i], c01[i], c11[i]] = m.pp;
         [ua[i], ub[i]] = m.u;
@@ -621,14 +645,8 @@ fn riccati_lanes<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
     }
     let mut any_bad = false;
     for i in 0..len {
-        let m = LaneMid {
-            xp: [xp0[i], xp1[i]],
-            pp: [c00[i], c01[i], c11[i]],
-            u: [ua[i], ub[i]],
-            check: check[i],
-            code: 0,
-        };
-        let o = lane_draw(&m, [ea[i], eb[i]]);
+        let (xp, pp) = ([xp0[i], xp1[i]], [c00[i], c01[i], c11[i]]);
+        let o = lane_draw(xp, pp, check[i], 0, [ea[i], eb[i]]);
         [xa[i], xb[i]] = o.xn;
         any_bad |= !o.ok;
         code[i] = u64::from(!o.ok);
