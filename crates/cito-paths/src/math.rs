@@ -39,6 +39,8 @@ const TWO52_BITS: u64 = 0x4330_0000_0000_0000;
 const ONE_BITS: u64 = 0x3FF0_0000_0000_0000;
 /// Bits of 2^-53.
 const TWO_M53_BITS: u64 = 0x3CA0_0000_0000_0000;
+/// Bits of 1 − 2^-53 (the largest `f64` below 1).
+const ONE_M53_BITS: u64 = 0x3FEF_FFFF_FFFF_FFFF;
 
 /// The 53-bit uniform on (0, 1]: `((a >> 11) + 1) * 2^-53`, computed exactly.
 ///
@@ -46,13 +48,14 @@ const TWO_M53_BITS: u64 = 0x3CA0_0000_0000_0000;
 /// x86-64-v3 has no vector `u64 -> f64` instruction.
 #[inline(always)]
 pub fn unit_open0(a: u64) -> f64 {
-    let j = a >> 11;
-    // (j >> 1) * 2^-52, exact (Sterbenz).
-    let hi = f64::from_bits(ONE_BITS | (j >> 1)) - 1.0;
-    // ((j & 1) + 1) * 2^-53: 2^-53 or 2^-52.
-    let lo = f64::from_bits(TWO_M53_BITS + ((j & 1) << 52));
-    // (j + 1) * 2^-53 <= 1 is a multiple of 2^-53 and hence representable: exact.
-    hi + lo
+    // With j = a >> 11: v = 1 + (j >> 1) 2^-52, exact.
+    let v = f64::from_bits(ONE_BITS | (a >> 12));
+    // c = 1 − ((j & 1) + 1) 2^-53: 1 − 2^-53 or 1 − 2^-52 (`(a << 52) >> 63` is j & 1).
+    let c = f64::from_bits(ONE_M53_BITS - ((a << 52) >> 63));
+    // v − c = (j + 1) 2^-53 <= 1, a multiple of 2^-53 and hence representable: the
+    // correctly rounded difference is exact. (Two operations and two constants fewer
+    // than `((j >> 1) 2^-52) + ((j & 1) + 1) 2^-53`, the same value.)
+    v - c
 }
 
 /// The 53-bit uniform on [0, 1): `(b >> 11) * 2^-53`, computed exactly.
@@ -216,23 +219,32 @@ pub fn sincos_2pi(b: u64) -> (f64, f64) {
     sincos_finish(x, i)
 }
 
-/// First half of [`sincos_2pi`]: `(x, i)`, the remainder angle `x` in
-/// [-π/1024, π/1024) and the table index `i` in [0, 1024).
+/// First half of [`sincos_2pi`]: `(x, j)`, the remainder angle `x` in
+/// [-π/1024, π/1024) and `j = 2i`, where `i` in [0, 1024) is the table index: the
+/// offset of entry `i` in the flattened table (one shift and mask less per look-up
+/// than `i`, which x86's addressing cannot scale by 16).
 #[inline(always)]
 pub fn sincos_reduce(b: u64) -> (f64, u64) {
     let k = b >> 11;
     let t = k + (1 << (REM_BITS - 1));
-    let i = (t >> REM_BITS) & (TABLE_LEN as u64 - 1);
+    let j = (t >> (REM_BITS - 1)) & FLAT_MASK;
     // r = (u - i/1024) 2^53 + 2^(REM_BITS-1), an integer in [0, 2^REM_BITS).
     let r = t & ((1 << REM_BITS) - 1);
     let fi = f64::from_bits(TWO52_BITS | r) - (TWO52 + (1u64 << (REM_BITS - 1)) as f64);
-    (fi * TAU_2M53, i)
+    (fi * TAU_2M53, j)
 }
 
-/// Second half of [`sincos_2pi`]: table look-up, polynomials, angle addition.
+/// `2 (TABLE_LEN − 1)`: the mask of an even offset into the flattened table.
+const FLAT_MASK: u64 = 2 * (TABLE_LEN as u64 - 1);
+
+/// Second half of [`sincos_2pi`]: table look-up, polynomials, angle addition (`j`:
+/// the offset of [`sincos_reduce`]).
 #[inline(always)]
-pub fn sincos_finish(x: f64, i: u64) -> (f64, f64) {
-    let [sa, ca] = SINCOS_TABLE[i as usize & (TABLE_LEN - 1)];
+pub fn sincos_finish(x: f64, j: u64) -> (f64, f64) {
+    let table = SINCOS_TABLE.as_flattened();
+    // The mask keeps `j` and `j + 1` in bounds (no check in the loop).
+    let j = (j & FLAT_MASK) as usize;
+    let (sa, ca) = (table[j], table[j + 1]);
     let z = x * x;
     let sx = x.mul_add(z * z.mul_add(T_S5, T_S3), x);
     let cm = z * z.mul_add(T_C4, T_C2); // cos x - 1

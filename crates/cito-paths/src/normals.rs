@@ -17,7 +17,7 @@ struct Scratch {
     s: [f64; CHUNK],
     /// `-2 ln u1`.
     l: [f64; CHUNK],
-    /// `sincos` reduction of `u2`: remainder angle and table index.
+    /// `sincos` reduction of `u2`: remainder angle and table offset.
     x: [f64; CHUNK],
     i: [u64; CHUNK],
     /// Sink for the sin branch of the last pair when `m` is odd.
