@@ -80,7 +80,10 @@ impl Drift for LimitCycle {
         let (b00, b10, b11) = (b[0], b[2], b[3]);
         let (x1, x2) = xs[..2 * n].split_at_mut(n);
         let (e1, e2) = (&eps[..n], &eps[n..2 * n]);
-        let mut finite = true;
+        // The bits of `y1 · 0 + y2 · 0` are those of ±0 iff both are finite (NaN
+        // otherwise), so their OR over the block, the sign bit dropped, is 0 iff every
+        // new state is finite: 3 operations per 4 lanes where `is_finite` took 8.
+        let mut not_finite = 0u64;
         for i in 0..n {
             let (a, c) = (x1[i], x2[i]);
             let f1 = e * c;
@@ -89,9 +92,9 @@ impl Drift for LimitCycle {
             let y2 = ((c + f2 * dt) + b10 * e1[i]) + b11 * e2[i];
             x1[i] = y1;
             x2[i] = y2;
-            finite &= y1.is_finite() & y2.is_finite();
+            not_finite |= y1.mul_add(0.0, y2 * 0.0).to_bits();
         }
-        finite
+        not_finite << 1 == 0
     }
 
     fn eval_jacobian_block(&self, t: f64, xs: &[f64], n: usize, f: &mut [f64], jac: &mut [f64]) {

@@ -144,6 +144,38 @@ fn check_drift(name: &str, d: &impl Drift, rng: &mut Rng, lo: f64, hi: f64) {
         assert_eq!(oka, okb, "{name} euler_block finite flag trial {trial}");
         assert_bits(&format!("{name} euler_block trial {trial}"), &xa, &xb);
     }
+    // One path starts huge, NaN or infinite: the finite flag is the default's (false
+    // for NaN and ∞; for 1e160 wherever the drift overflows), and the other paths'
+    // new states are its bits.
+    let bad_path = N / 2;
+    for bad in [1e160, f64::NAN, f64::INFINITY] {
+        let mut xs = rng.vec(m * N, lo, hi);
+        xs[bad_path] = bad;
+        let bm: Vec<f64> = (0..m * m)
+            .map(|k| if k % (m + 1) == 0 { 0.1 } else { 0.0 })
+            .collect();
+        let eps = rng.vec(m * N, -3.0, 3.0);
+        let (mut xa, mut xb) = (xs.clone(), xs.clone());
+        let (mut sa, mut sb) = (vec![0.0; m * N], vec![0.0; m * N]);
+        let oka = d.euler_block(1.0, 0.5, &bm, &eps, &mut xa, N, &mut sa);
+        let okb = per.euler_block(1.0, 0.5, &bm, &eps, &mut xb, N, &mut sb);
+        assert_eq!(oka, okb, "{name} euler_block finite flag, x = {bad:e}");
+        assert!(
+            bad.is_finite() || !okb,
+            "{name}: a path at {bad:e} is not finite"
+        );
+        let others = |x: &[f64]| -> Vec<f64> {
+            (0..m * N)
+                .filter(|k| k % N != bad_path)
+                .map(|k| x[k])
+                .collect()
+        };
+        assert_bits(
+            &format!("{name} euler_block beside a path at {bad:e}"),
+            &others(&xa),
+            &others(&xb),
+        );
+    }
 }
 
 #[test]
