@@ -196,53 +196,76 @@ impl QuadraticForm {
         for vi in v.iter_mut() {
             *vi *= 0.5;
         }
-        for (k, a) in self.w.iter().enumerate() {
-            let wk = &mut out.w[k * np..(k + 1) * np];
-            if lean {
-                wk[..np.min(1)].fill(*a);
-            } else {
-                wk.fill(*a);
-            }
-        }
+        self.fill_hessian(np, out.w, lean);
     }
 }
 
 impl QuadraticForm {
     /// [`finish_block_as`](Self::finish_block_as) for `n = 2` in one pass.
     fn finish_block_2d(&self, np: usize, out: &mut LinearizationMut<'_>, lean: bool) {
-        let w = &self.w;
-        let (w00, w01, w10, w11) = (w[0], w[1], w[2], w[3]);
+        let w = self.w_2d();
         let (l0, l1) = out.l[..2 * np].split_at(np);
         let (g0, g1) = out.g[..2 * np].split_at_mut(np);
         let v = &mut out.v[..np];
-        let (h00, rest) = out.w[..4 * np].split_at_mut(np);
-        let (h01, rest) = rest.split_at_mut(np);
-        let (h10, h11) = rest.split_at_mut(np);
+        for i in 0..np {
+            (g0[i], g1[i], v[i]) = quad_2d(w, l0[i], l1[i]);
+        }
+        self.fill_hessian(np, out.w, lean);
+    }
+
+    /// `l = x − d`, then [`finish_block_2d`](Self::finish_block_2d), in one pass (`l`
+    /// is written, not read back).
+    fn shifted_block_2d(
+        &self,
+        np: usize,
+        xs: &[f64],
+        d: [f64; 2],
+        out: &mut LinearizationMut<'_>,
+        lean: bool,
+    ) {
+        let w = self.w_2d();
+        let (x0, x1) = xs[..2 * np].split_at(np);
+        let (l0, l1) = out.l[..2 * np].split_at_mut(np);
+        let (g0, g1) = out.g[..2 * np].split_at_mut(np);
+        let v = &mut out.v[..np];
+        for i in 0..np {
+            let (a, b) = (x0[i] - d[0], x1[i] - d[1]);
+            (l0[i], l1[i]) = (a, b);
+            (g0[i], g1[i], v[i]) = quad_2d(w, a, b);
+        }
+        self.fill_hessian(np, out.w, lean);
+    }
+
+    /// `W` of an `n = 2` form, row-major.
+    fn w_2d(&self) -> [f64; 4] {
+        let w = &self.w;
+        [w[0], w[1], w[2], w[3]]
+    }
+
+    /// `∇²_l V = W` at every point, or with `lean` at the first point only.
+    #[inline]
+    fn fill_hessian(&self, np: usize, out_w: &mut [f64], lean: bool) {
         if lean {
-            for i in 0..np {
-                let (a, b) = (l0[i], l1[i]);
-                let (ga, gb) = (w00 * a + w01 * b, w10 * a + w11 * b);
-                g0[i] = ga;
-                g1[i] = gb;
-                v[i] = 0.5 * (a * ga + b * gb);
-            }
             if np > 0 {
-                (h00[0], h01[0], h10[0], h11[0]) = (w00, w01, w10, w11);
+                for (k, a) in self.w.iter().enumerate() {
+                    out_w[k * np] = *a;
+                }
             }
             return;
         }
-        for i in 0..np {
-            let (a, b) = (l0[i], l1[i]);
-            let (ga, gb) = (w00 * a + w01 * b, w10 * a + w11 * b);
-            g0[i] = ga;
-            g1[i] = gb;
-            v[i] = 0.5 * (a * ga + b * gb);
-            h00[i] = w00;
-            h01[i] = w01;
-            h10[i] = w10;
-            h11[i] = w11;
+        for (k, a) in self.w.iter().enumerate() {
+            out_w[k * np..(k + 1) * np].fill(*a);
         }
     }
+}
+
+/// `(W l, ½ lᵀ W l)` for `n = 2` (`w` row-major), in the order of operations of
+/// [`QuadraticForm::gradient`] and [`QuadraticForm::value`] up to the sign of a zero
+/// sum (see [`QuadraticForm::value_gradient_block`]).
+#[inline(always)]
+fn quad_2d(w: [f64; 4], a: f64, b: f64) -> (f64, f64, f64) {
+    let (ga, gb) = (w[0] * a + w[1] * b, w[2] * a + w[3] * b);
+    (ga, gb, 0.5 * (a * ga + b * gb))
 }
 
 /// Largest residual dimension of the built-ins' block overrides (a stack buffer for
@@ -411,16 +434,21 @@ impl QuadraticTarget {
         // d(t) once per call; l = x − d coordinate by coordinate.
         let mut d = [0.0; BLOCK_DIM];
         self.target.eval(at.t, &mut d[..r]);
-        for j in 0..r {
-            let lj = &mut out.l[j * n..(j + 1) * n];
-            for (l, x) in lj.iter_mut().zip(&xs[j * n..(j + 1) * n]) {
-                *l = x - d[j];
+        if r == 2 {
+            self.form
+                .shifted_block_2d(n, xs, [d[0], d[1]], &mut out, lean);
+        } else {
+            for j in 0..r {
+                let lj = &mut out.l[j * n..(j + 1) * n];
+                for (l, x) in lj.iter_mut().zip(&xs[j * n..(j + 1) * n]) {
+                    *l = x - d[j];
+                }
             }
+            self.form.finish_block_as(n, &mut out, lean);
         }
         if !(lean && r == m) {
             identity_block(r, m, n, out.dl);
         }
-        self.form.finish_block_as(n, &mut out, lean);
         LinearizationShape {
             identity_jacobian: r == m,
             constant_hessian: true,
