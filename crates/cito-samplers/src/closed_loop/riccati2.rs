@@ -303,7 +303,7 @@ struct LaneMid {
     pp: [f64; 3],
     u: [f64; 2],
     /// `> 0` iff `W` and `S` are positive definite and `l`, `V`, `u` finite (the
-    /// smaller pivot of `S`, or NaN).
+    /// smallest pivot of `S` and `W` if those values are finite, NaN otherwise).
     check: f64,
     /// The first failing check's code so far (0 if none), for the cold path.
     code: u64,
@@ -450,9 +450,9 @@ fn lane_predict<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
         )
     };
 
-    // The checks so far in one number: the smaller pivot of `S` if `W` is positive
-    // definite and the values that must be finite are (`y · 0 = 0` exactly for
-    // finite `y`, NaN otherwise; a NaN pivot is in `zeros` too), NaN otherwise. So
+    // The checks so far in one number: the smallest pivot of `S` and `W` if the
+    // values that must be finite are (`y · 0 = 0` exactly for finite `y`, NaN
+    // otherwise; a NaN pivot is in `zeros` or `w_pivot` too), NaN otherwise. So
     // `check > 0` iff every check so far passed. (No select: with one, LLVM loads
     // `l` and `V` only where `W` passed, by masked loads.)
     let zeros = zero4(sg00, det_s, l0, l1) + zero4(v, u0, u1, 0.0);
