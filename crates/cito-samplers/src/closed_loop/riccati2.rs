@@ -224,17 +224,15 @@ type Kernel = fn(
 ) -> bool;
 
 /// `Σ_ν = W⁻¹` of a symmetric 2 × 2 `W = [[w00, w01], [w01, w11]]` by its adjugate,
-/// whether `W` is positive definite (leading entry and determinant positive and
-/// finite: the pivots of its Cholesky factor), and the same test as one number: the
-/// smaller pivot if both are finite, NaN otherwise (`> 0` iff positive definite).
+/// and whether `W` is positive definite (leading entry and determinant positive and
+/// finite: the pivots of its Cholesky factor) as one number: the smaller pivot if
+/// both are finite, NaN otherwise (`> 0` iff positive definite).
 #[inline(always)]
 fn sigma_of(w00: f64, w01: f64, w11: f64) -> Sigma {
     let det = w00 * w11 - w01 * w01;
-    let pd = pivot_ok(w00) & pivot_ok(det);
     let r = 1.0 / det;
     Sigma {
         s: [w11 * r, -w01 * r, w00 * r],
-        pd,
         pivot: min(w00, det) + (w00 * 0.0 + det * 0.0),
     }
 }
@@ -244,7 +242,7 @@ fn sigma_of(w00: f64, w01: f64, w11: f64) -> Sigma {
 struct Sigma {
     /// Packed `Σ_ν`: (0,0), (0,1), (1,1).
     s: [f64; 3],
-    pd: bool,
+    /// `> 0` iff `W` is positive definite.
     pivot: f64,
 }
 
@@ -372,7 +370,6 @@ fn lane_predict<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
     let pm11 = t10.mul_add(f10, t11.mul_add(f11, qd11));
     let Sigma {
         s: [s00, s01, s11],
-        pd: w_pd,
         pivot: w_pivot,
     } = if CONST_W {
         c.const_sigma
@@ -460,7 +457,7 @@ fn lane_predict<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
 
     // The first failing check, in the order of `update_path` (the draw's in
     // [`lane_draw`]).
-    let mut cd = if w_pd { 0 } else { CODE_NOT_PD };
+    let mut cd = if w_pivot > 0.0 { 0 } else { CODE_NOT_PD };
     cd = if v.is_infinite() { CODE_DOMAIN } else { cd };
     cd = if v.is_nan() | !l_finite {
         CODE_NON_FINITE
@@ -579,7 +576,6 @@ fn riccati_lanes<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
         } else {
             Sigma {
                 s: [0.0; 3],
-                pd: true,
                 pivot: f64::INFINITY,
             }
         },
