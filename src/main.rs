@@ -14,5 +14,12 @@ fn main() -> std::process::ExitCode {
         );
         return std::process::ExitCode::from(2);
     }
+    // `CITO_SIMD` (the vector width of the hot loops, `cito_paths::simd`): a value
+    // that is not `auto`, `avx2` or `avx512`, or `avx512` on a CPU without it, is an
+    // error here rather than a silent fallback.
+    if let Err(e) = cito::paths::simd::check_env() {
+        eprintln!("error: {e}");
+        return std::process::ExitCode::from(2);
+    }
     cito_cli::main()
 }

@@ -80,6 +80,39 @@ impl Drift for LimitCycle {
         let (b00, b10, b11) = (b[0], b[2], b[3]);
         let (x1, x2) = xs[..2 * n].split_at_mut(n);
         let (e1, e2) = (&eps[..n], &eps[n..2 * n]);
+        limit_cycle_euler(s, e, dt, [b00, b10, b11], x1, x2, e1, e2)
+    }
+
+    fn eval_jacobian_block(&self, t: f64, xs: &[f64], n: usize, f: &mut [f64], jac: &mut [f64]) {
+        // One sin per call; the same expressions as `eval` and `jacobian`.
+        let s = self.forcing * (self.frequency * t).sin();
+        let e = self.rate;
+        let (x1, x2) = (&xs[..n], &xs[n..2 * n]);
+        let (f1, f2) = f[..2 * n].split_at_mut(n);
+        let (j00, rest) = jac[..4 * n].split_at_mut(n);
+        let (j01, rest) = rest.split_at_mut(n);
+        let (j10, j11) = rest.split_at_mut(n);
+        limit_cycle_drift_jacobian(s, e, x1, x2, f1, f2, j00, j01, j10, j11);
+    }
+}
+
+cito_paths::multiversion! {
+    /// The limit cycle's Euler step over a block (`s` the step's forcing, `e` the
+    /// rate, `b` the lower triangle of the noise factor): new states in place, and
+    /// whether all are finite.
+    fn limit_cycle_euler(
+        s: f64,
+        e: f64,
+        dt: f64,
+        b: [f64; 3],
+        x1: &mut [f64],
+        x2: &mut [f64],
+        e1: &[f64],
+        e2: &[f64],
+    ) -> bool {
+        let n = x1.len();
+        let (x2, e1, e2) = (&mut x2[..n], &e1[..n], &e2[..n]);
+        let [b00, b10, b11] = b;
         // The bits of `y1 · 0 + y2 · 0` are those of ±0 iff both are finite (NaN
         // otherwise), so their OR over the block, the sign bit dropped, is 0 iff every
         // new state is finite: 3 operations per 4 lanes where `is_finite` took 8.
@@ -96,16 +129,26 @@ impl Drift for LimitCycle {
         }
         not_finite << 1 == 0
     }
+}
 
-    fn eval_jacobian_block(&self, t: f64, xs: &[f64], n: usize, f: &mut [f64], jac: &mut [f64]) {
-        // One sin per call; the same expressions as `eval` and `jacobian`.
-        let s = self.forcing * (self.frequency * t).sin();
-        let e = self.rate;
-        let (x1, x2) = (&xs[..n], &xs[n..2 * n]);
-        let (f1, f2) = f[..2 * n].split_at_mut(n);
-        let (j00, rest) = jac[..4 * n].split_at_mut(n);
-        let (j01, rest) = rest.split_at_mut(n);
-        let (j10, j11) = rest.split_at_mut(n);
+cito_paths::multiversion! {
+    /// The limit cycle's drift and Jacobian over a block (the expressions of `eval`
+    /// and `jacobian`).
+    fn limit_cycle_drift_jacobian(
+        s: f64,
+        e: f64,
+        x1: &[f64],
+        x2: &[f64],
+        f1: &mut [f64],
+        f2: &mut [f64],
+        j00: &mut [f64],
+        j01: &mut [f64],
+        j10: &mut [f64],
+        j11: &mut [f64],
+    ) {
+        let n = x1.len();
+        let (x2, f1, f2) = (&x2[..n], &mut f1[..n], &mut f2[..n]);
+        let (j00, j01, j10, j11) = (&mut j00[..n], &mut j01[..n], &mut j10[..n], &mut j11[..n]);
         for i in 0..n {
             let (a, b) = (x1[i], x2[i]);
             f1[i] = e * b;

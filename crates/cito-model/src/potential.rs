@@ -206,10 +206,7 @@ impl QuadraticForm {
         let w = self.w_2d();
         let (l0, l1) = out.l[..2 * np].split_at(np);
         let (g0, g1) = out.g[..2 * np].split_at_mut(np);
-        let v = &mut out.v[..np];
-        for i in 0..np {
-            (g0[i], g1[i], v[i]) = quad_2d(w, l0[i], l1[i]);
-        }
+        quad_2d_block(w, l0, l1, g0, g1, &mut out.v[..np]);
         self.fill_hessian(np, out.w, lean);
     }
 
@@ -227,12 +224,7 @@ impl QuadraticForm {
         let (x0, x1) = xs[..2 * np].split_at(np);
         let (l0, l1) = out.l[..2 * np].split_at_mut(np);
         let (g0, g1) = out.g[..2 * np].split_at_mut(np);
-        let v = &mut out.v[..np];
-        for i in 0..np {
-            let (a, b) = (x0[i] - d[0], x1[i] - d[1]);
-            (l0[i], l1[i]) = (a, b);
-            (g0[i], g1[i], v[i]) = quad_2d(w, a, b);
-        }
+        shifted_quad_2d_block(w, d, x0, x1, l0, l1, g0, g1, &mut out.v[..np]);
         self.fill_hessian(np, out.w, lean);
     }
 
@@ -266,6 +258,48 @@ impl QuadraticForm {
 fn quad_2d(w: [f64; 4], a: f64, b: f64) -> (f64, f64, f64) {
     let (ga, gb) = (w[0] * a + w[1] * b, w[2] * a + w[3] * b);
     (ga, gb, 0.5 * (a * ga + b * gb))
+}
+
+cito_paths::multiversion! {
+    /// [`quad_2d`] at every point `l = (l0[i], l1[i])`: `g = W l`, `v = ½ lᵀ W l`.
+    fn quad_2d_block(
+        w: [f64; 4],
+        l0: &[f64],
+        l1: &[f64],
+        g0: &mut [f64],
+        g1: &mut [f64],
+        v: &mut [f64],
+    ) {
+        let n = v.len();
+        let (l0, l1, g0, g1) = (&l0[..n], &l1[..n], &mut g0[..n], &mut g1[..n]);
+        for i in 0..n {
+            (g0[i], g1[i], v[i]) = quad_2d(w, l0[i], l1[i]);
+        }
+    }
+}
+
+cito_paths::multiversion! {
+    /// `l = x − d` written, then [`quad_2d`] of it, at every point.
+    fn shifted_quad_2d_block(
+        w: [f64; 4],
+        d: [f64; 2],
+        x0: &[f64],
+        x1: &[f64],
+        l0: &mut [f64],
+        l1: &mut [f64],
+        g0: &mut [f64],
+        g1: &mut [f64],
+        v: &mut [f64],
+    ) {
+        let n = v.len();
+        let (x0, x1, l0, l1) = (&x0[..n], &x1[..n], &mut l0[..n], &mut l1[..n]);
+        let (g0, g1) = (&mut g0[..n], &mut g1[..n]);
+        for i in 0..n {
+            let (a, b) = (x0[i] - d[0], x1[i] - d[1]);
+            (l0[i], l1[i]) = (a, b);
+            (g0[i], g1[i], v[i]) = quad_2d(w, a, b);
+        }
+    }
 }
 
 /// Largest residual dimension of the built-ins' block overrides (a stack buffer for

@@ -104,6 +104,7 @@
 mod block;
 pub mod math;
 mod normals;
+pub mod simd;
 mod stream;
 mod table;
 

@@ -106,6 +106,49 @@ fn pass_finish(sc: &mut Scratch, zc: &mut [f64], zs: Option<&mut [f64]>) {
     }
 }
 
+crate::multiversion! {
+    /// The chunks of [`BlockNormals::fill`]: `pairs = ceil(m / 2)` pairs per path for
+    /// the `n = out.len() / m` paths whose xoshiro words are `s0..s3` (padding lanes
+    /// included), compiled for both vector widths ([`crate::simd`]).
+    fn fill_chunks(
+        s0: &mut [u64],
+        s1: &mut [u64],
+        s2: &mut [u64],
+        s3: &mut [u64],
+        sc: &mut Scratch,
+        m: usize,
+        out: &mut [f64],
+    ) {
+        let n = out.len() / m;
+        let pairs = m.div_ceil(2);
+        let mut p0 = 0;
+        while p0 < n {
+            let len = CHUNK.min(n - p0);
+            // Padding lanes of the last group are stepped too (their output is never
+            // read), keeping the first pass's trip count a multiple of LANES.
+            let st = p0..p0 + len.next_multiple_of(LANES);
+            for j in 0..pairs {
+                pass_draw_reduce(
+                    &mut s0[st.clone()],
+                    &mut s1[st.clone()],
+                    &mut s2[st.clone()],
+                    &mut s3[st.clone()],
+                    sc,
+                );
+                let c = 2 * j;
+                let row = &mut out[c * n..];
+                if c + 1 < m {
+                    let (rc, rs) = row.split_at_mut(n);
+                    pass_finish(sc, &mut rc[p0..p0 + len], Some(&mut rs[p0..p0 + len]));
+                } else {
+                    pass_finish(sc, &mut row[p0..p0 + len], None);
+                }
+            }
+            p0 += len;
+        }
+    }
+}
+
 /// Standard normals for the contiguous range of paths `[first_path, first_path + n_paths)`.
 ///
 /// Path `first_path + i` is served by xoshiro256++ lane `i % LANES` of group
@@ -199,36 +242,15 @@ impl BlockNormals {
         if pairs == 0 || n == 0 {
             return;
         }
-        let s0 = self.s0.as_flattened_mut();
-        let s1 = self.s1.as_flattened_mut();
-        let s2 = self.s2.as_flattened_mut();
-        let s3 = self.s3.as_flattened_mut();
-        let sc = &mut *self.scratch;
-        let mut p0 = 0;
-        while p0 < n {
-            let len = CHUNK.min(n - p0);
-            // Padding lanes of the last group are stepped too (their output is never
-            // read), keeping the first pass's trip count a multiple of LANES.
-            let st = p0..p0 + len.next_multiple_of(LANES);
-            for j in 0..pairs {
-                pass_draw_reduce(
-                    &mut s0[st.clone()],
-                    &mut s1[st.clone()],
-                    &mut s2[st.clone()],
-                    &mut s3[st.clone()],
-                    sc,
-                );
-                let c = 2 * j;
-                let row = &mut out[c * n..];
-                if c + 1 < m {
-                    let (rc, rs) = row.split_at_mut(n);
-                    pass_finish(sc, &mut rc[p0..p0 + len], Some(&mut rs[p0..p0 + len]));
-                } else {
-                    pass_finish(sc, &mut row[p0..p0 + len], None);
-                }
-            }
-            p0 += len;
-        }
+        fill_chunks(
+            self.s0.as_flattened_mut(),
+            self.s1.as_flattened_mut(),
+            self.s2.as_flattened_mut(),
+            self.s3.as_flattened_mut(),
+            &mut self.scratch,
+            m,
+            out,
+        );
     }
 
     /// `k` raw 64-bit words per path, coordinate-major like [`fill`](Self::fill):

@@ -520,150 +520,163 @@ fn lane_draw(xp: [f64; 2], pp: [f64; 3], check: f64, code: u64, eps: [f64; 2]) -
     }
 }
 
-/// Every lane of a chunk through [`lane_update`] in two loops: [`lane_predict`],
-/// which writes `P⁺` and `u` in place (the old values and `x̂⁺` into the `mid`
-/// columns), then [`lane_draw`], which writes the new `x` (each loop's dependency
-/// chain is half the one of a fused loop, so the out-of-order window overlaps more
-/// lanes). If every lane passed every check, every `code` is 0. Otherwise (rare) the
-/// failed lanes get their old state back and the code of their first failing check
-/// from a cold second evaluation of the same lane. Dead paths are not masked here (a
-/// `bool` mask in the loop stops the vectoriser): they run on from their last good
-/// state, are never counted again (the caller only looks at the codes of live paths)
-/// and are never observed (statistics and recorded paths skip them).
-///
-/// The specialisations drop arithmetic whose result is known: `IDENT` (`∂l/∂x = I` in
-/// every lane: `H P⁻ = −P⁻`, and `P⁺ = (Σ_ν/Δt) S⁻¹ P⁻`, which rounds differently from
-/// the general Joseph form), `CONST_W` (one `∇²_l V` for the chunk: `Σ_ν` once, not
-/// per lane), `UNIT_DT` (`Δt = 1`: no products with `Δt` or `1/Δt`); the last two give
-/// the general kernel's values.
-///
-/// `inp` and `mid` are the chunk's [`Chunk2::buf`] and [`Chunk2::mid`]: columns of
-/// stride [`CHUNK`], so each column is a constant offset from one of two pointers and
-/// LLVM sees that they do not overlap. (A function of its own so that `inp`, `mid` and
-/// the block's state slices are separate `noalias` arguments: as locals LLVM would
-/// need a run-time alias check per pair and gives up. With every column a slice of
-/// its own, 2026-12-24, the 20 pointers did not fit the 16 registers: 11 reloads from
-/// the stack per 4 lanes, and 41.3 instructions per path-step against 34.4 now.)
-#[inline(never)]
-fn riccati_lanes<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
-    c: &Consts2,
-    inp: &[f64],
-    mid: &mut [f64],
-    ea: &[f64],
-    eb: &[f64],
-    xa: &mut [f64],
-    xb: &mut [f64],
-    c00: &mut [f64],
-    c01: &mut [f64],
-    c11: &mut [f64],
-    ua: &mut [f64],
-    ub: &mut [f64],
-    code: &mut [u64],
-) -> bool {
-    let len = code.len();
-    assert!(len <= CHUNK, "a chunk has at most CHUNK paths");
-    // Columns of stride CHUNK: each at a constant offset from `inp`.
-    let inp = &inp[..COLS * CHUNK];
-    let at = |k: usize| &inp[k * CHUNK..k * CHUNK + len];
-    let (w00s, w01s, w10s, w11s) = (at(C_W), at(C_W + 1), at(C_W + 2), at(C_W + 3));
-    let lc = LaneConsts {
-        dt: c.dt,
-        inv_dt: c.inv_dt,
-        qd: c.qd,
-        g: c.g,
-        const_sigma: if CONST_W && len > 0 {
-            sigma_of(w00s[0], 0.5 * (w01s[0] + w10s[0]), w11s[0])
-        } else {
-            Sigma {
-                s: [0.0; 3],
-                pivot: f64::INFINITY,
-            }
-        },
-    };
-    let (d00s, d01s, d10s, d11s) = (at(C_DL), at(C_DL + 1), at(C_DL + 2), at(C_DL + 3));
-    let (j00s, j01s, j10s, j11s) = (at(C_JAC), at(C_JAC + 1), at(C_JAC + 2), at(C_JAC + 3));
-    let (l0s, l1s, vs) = (at(C_L), at(C_L + 1), at(C_V));
-    let (xm0s, xm1s) = (at(C_XM), at(C_XM + 1));
-    let (g0s, g1s) = (at(C_G), at(C_G + 1));
-    let (ea, eb) = (&ea[..len], &eb[..len]);
-    let (xa, xb, ua, ub) = (
-        &mut xa[..len],
-        &mut xb[..len],
-        &mut ua[..len],
-        &mut ub[..len],
-    );
-    let (c00, c01, c11) = (&mut c00[..len], &mut c01[..len], &mut c11[..len]);
-    // (A macro, not a closure: the closure is called from two loops, LLVM does not
-    // inline it, and the hot loop no longer vectorises.)
-    macro_rules! lane_in {
-        ($i:expr) => {{
-            let i = $i;
-            LaneIn {
-                j: [j00s[i], j01s[i], j10s[i], j11s[i]],
-                p: [c00[i], c01[i], c11[i]],
-                w: if CONST_W {
-                    [0.0; 4]
-                } else {
-                    [w00s[i], w01s[i], w10s[i], w11s[i]]
-                },
-                d: if IDENT {
-                    [0.0; 4]
-                } else {
-                    [d00s[i], d01s[i], d10s[i], d11s[i]]
-                },
-                l: [l0s[i], l1s[i]],
-                v: vs[i],
-                xm: [xm0s[i], xm1s[i]],
-                g: [g0s[i], g1s[i]],
-                eps: [ea[i], eb[i]],
-            }
-        }};
-    }
-    // The `mid` columns: `x̂⁺` and the check, and the lanes' old `P` and `u`, kept for
-    // the rare failed lane (stride CHUNK, like `inp`).
-    let [xp0, xp1, old_p00, old_p01, old_p11, old_u0, old_u1, check] =
-        chunk_cols_mut::<MID_COLS>(mid, len);
-    // Two passes, the prediction and update of every lane, then every draw: each
-    // loop's dependency chain (through the division by `det S`, then through the
-    // division and root of the draw's Cholesky factor) is half as long, so the
-    // out-of-order window overlaps more lanes. Every lane's new state is written in
-    // place with plain stores (keeping a failed lane's state by a select stored back
-    // in place would be a masked store, `vpmaskmovq`, slow on AMD's Zen 2: a closed-loop
-    // run took 1.46 times as long with them); the cold path restores the failed ones.
-    for i in 0..len {
-        [old_p00[i], old_p01[i], old_p11[i]] = [c00[i], c01[i], c11[i]];
-        [old_u0[i], old_u1[i]] = [ua[i], ub[i]];
-        let m = lane_predict::<IDENT, CONST_W, UNIT_DT>(&lc, &lane_in!(i));
-        [xp0[i], xp1[i]] = m.xp;
-        [c00[i], c01[i], c11[i]] = m.pp;
-        [ua[i], ub[i]] = m.u;
-        check[i] = m.check;
-    }
-    let mut any_bad = false;
-    for i in 0..len {
-        let (xp, pp) = ([xp0[i], xp1[i]], [c00[i], c01[i], c11[i]]);
-        let o = lane_draw(xp, pp, check[i], 0, [ea[i], eb[i]]);
-        [xa[i], xb[i]] = o.xn;
-        any_bad |= !o.ok;
-        code[i] = u64::from(!o.ok);
-    }
-    if !any_bad {
-        return false;
-    }
-    // A lane failed (rare): it gets its old state back (`x` from the chunk's copy in
-    // `inp`), and the same evaluation again gives the code of its first failing check.
-    let (x0s, x1s) = (at(C_X), at(C_X + 1));
-    for i in 0..len {
-        if code[i] != 0 {
-            [xa[i], xb[i]] = [x0s[i], x1s[i]];
-            [c00[i], c01[i], c11[i]] = [old_p00[i], old_p01[i], old_p11[i]];
-            [ua[i], ub[i]] = [old_u0[i], old_u1[i]];
-            let o = lane_update::<IDENT, CONST_W, UNIT_DT>(&lc, &lane_in!(i));
-            // (0 only with a non-finite normal, which the generator never gives.)
-            code[i] = if o.code != 0 { o.code } else { CODE_NON_FINITE };
+cito_paths::multiversion! {
+    /// Every lane of a chunk through [`lane_update`] in two loops: [`lane_predict`],
+    /// which writes `P⁺` and `u` in place (the old values and `x̂⁺` into the `mid`
+    /// columns), then [`lane_draw`], which writes the new `x` (each loop's dependency
+    /// chain is half the one of a fused loop, so the out-of-order window overlaps more
+    /// lanes). If every lane passed every check, every `code` is 0. Otherwise (rare) the
+    /// failed lanes get their old state back and the code of their first failing check
+    /// from a cold second evaluation of the same lane. Dead paths are not masked here (a
+    /// `bool` mask in the loop stops the vectoriser): they run on from their last good
+    /// state, are never counted again (the caller only looks at the codes of live paths)
+    /// and are never observed (statistics and recorded paths skip them).
+    ///
+    /// The specialisations drop arithmetic whose result is known: `IDENT` (`∂l/∂x = I` in
+    /// every lane: `H P⁻ = −P⁻`, and `P⁺ = (Σ_ν/Δt) S⁻¹ P⁻`, which rounds differently from
+    /// the general Joseph form), `CONST_W` (one `∇²_l V` for the chunk: `Σ_ν` once, not
+    /// per lane), `UNIT_DT` (`Δt = 1`: no products with `Δt` or `1/Δt`); the last two give
+    /// the general kernel's values.
+    ///
+    /// `inp` and `mid` are the chunk's [`Chunk2::buf`] and [`Chunk2::mid`]: columns of
+    /// stride [`CHUNK`], so each column is a constant offset from one of two pointers and
+    /// LLVM sees that they do not overlap. (A function of its own so that `inp`, `mid` and
+    /// the block's state slices are separate `noalias` arguments: as locals LLVM would
+    /// need a run-time alias check per pair and gives up. With every column a slice of
+    /// its own, 2026-12-24, the 20 pointers did not fit the 16 registers: 11 reloads from
+    /// the stack per 4 lanes, and 41.3 instructions per path-step against 34.4 now.)
+    #[inline(never)]
+    fn riccati_lanes<const IDENT: bool, const CONST_W: bool, const UNIT_DT: bool>(
+        c: &Consts2,
+        inp: &[f64],
+        mid: &mut [f64],
+        ea: &[f64],
+        eb: &[f64],
+        xa: &mut [f64],
+        xb: &mut [f64],
+        c00: &mut [f64],
+        c01: &mut [f64],
+        c11: &mut [f64],
+        ua: &mut [f64],
+        ub: &mut [f64],
+        code: &mut [u64],
+    ) -> bool {
+        let len = code.len();
+        assert!(len <= CHUNK, "a chunk has at most CHUNK paths");
+        // Columns of stride CHUNK: each at a constant offset from `inp`.
+        let inp = &inp[..COLS * CHUNK];
+        let at = |k: usize| &inp[k * CHUNK..k * CHUNK + len];
+        let (w00s, w01s, w10s, w11s) = (at(C_W), at(C_W + 1), at(C_W + 2), at(C_W + 3));
+        let lc = LaneConsts {
+            dt: c.dt,
+            inv_dt: c.inv_dt,
+            qd: c.qd,
+            g: c.g,
+            const_sigma: if CONST_W && len > 0 {
+                sigma_of(w00s[0], 0.5 * (w01s[0] + w10s[0]), w11s[0])
+            } else {
+                Sigma {
+                    s: [0.0; 3],
+                    pivot: f64::INFINITY,
+                }
+            },
+        };
+        let (d00s, d01s, d10s, d11s) = (at(C_DL), at(C_DL + 1), at(C_DL + 2), at(C_DL + 3));
+        let (j00s, j01s, j10s, j11s) = (at(C_JAC), at(C_JAC + 1), at(C_JAC + 2), at(C_JAC + 3));
+        let (l0s, l1s, vs) = (at(C_L), at(C_L + 1), at(C_V));
+        let (xm0s, xm1s) = (at(C_XM), at(C_XM + 1));
+        let (g0s, g1s) = (at(C_G), at(C_G + 1));
+        let (ea, eb) = (&ea[..len], &eb[..len]);
+        let (xa, xb, ua, ub) = (
+            &mut xa[..len],
+            &mut xb[..len],
+            &mut ua[..len],
+            &mut ub[..len],
+        );
+        let (c00, c01, c11) = (&mut c00[..len], &mut c01[..len], &mut c11[..len]);
+        // (A macro, not a closure: the closure is called from two loops, LLVM does not
+        // inline it, and the hot loop no longer vectorises.)
+        macro_rules! lane_in {
+            ($i:expr) => {{
+                let i = $i;
+                LaneIn {
+                    j: [j00s[i], j01s[i], j10s[i], j11s[i]],
+                    p: [c00[i], c01[i], c11[i]],
+                    w: if CONST_W {
+                        [0.0; 4]
+                    } else {
+                        [w00s[i], w01s[i], w10s[i], w11s[i]]
+                    },
+                    d: if IDENT {
+                        [0.0; 4]
+                    } else {
+                        [d00s[i], d01s[i], d10s[i], d11s[i]]
+                    },
+                    l: [l0s[i], l1s[i]],
+                    v: vs[i],
+                    xm: [xm0s[i], xm1s[i]],
+                    g: [g0s[i], g1s[i]],
+                    eps: [ea[i], eb[i]],
+                }
+            }};
         }
+        // The `mid` columns: `x̂⁺` and the check, and the lanes' old `P` and `u`, kept for
+        // the rare failed lane (stride CHUNK, like `inp`).
+        let [xp0, xp1, old_p00, old_p01, old_p11, old_u0, old_u1, check] =
+            chunk_cols_mut::<MID_COLS>(mid, len);
+        // Their lengths once more, where LLVM sees them: through `chunk_cols_mut` it
+        // may not, and a bounds check left in a loop makes the vectoriser keep a
+        // scalar tail of up to a whole vector (seen in the AVX-512 copy: 8 of every
+        // 128 lanes of the first loop and 16 of the second ran scalar).
+        let (xp0, xp1, check) = (&mut xp0[..len], &mut xp1[..len], &mut check[..len]);
+        let (old_p00, old_p01, old_p11) = (
+            &mut old_p00[..len],
+            &mut old_p01[..len],
+            &mut old_p11[..len],
+        );
+        let (old_u0, old_u1) = (&mut old_u0[..len], &mut old_u1[..len]);
+        // Two passes, the prediction and update of every lane, then every draw: each
+        // loop's dependency chain (through the division by `det S`, then through the
+        // division and root of the draw's Cholesky factor) is half as long, so the
+        // out-of-order window overlaps more lanes. Every lane's new state is written in
+        // place with plain stores (keeping a failed lane's state by a select stored back
+        // in place would be a masked store, `vpmaskmovq`, slow on AMD's Zen 2: a closed-loop
+        // run took 1.46 times as long with them); the cold path restores the failed ones.
+        for i in 0..len {
+            [old_p00[i], old_p01[i], old_p11[i]] = [c00[i], c01[i], c11[i]];
+            [old_u0[i], old_u1[i]] = [ua[i], ub[i]];
+            let m = lane_predict::<IDENT, CONST_W, UNIT_DT>(&lc, &lane_in!(i));
+            [xp0[i], xp1[i]] = m.xp;
+            [c00[i], c01[i], c11[i]] = m.pp;
+            [ua[i], ub[i]] = m.u;
+            check[i] = m.check;
+        }
+        let mut any_bad = false;
+        for i in 0..len {
+            let (xp, pp) = ([xp0[i], xp1[i]], [c00[i], c01[i], c11[i]]);
+            let o = lane_draw(xp, pp, check[i], 0, [ea[i], eb[i]]);
+            [xa[i], xb[i]] = o.xn;
+            any_bad |= !o.ok;
+            code[i] = u64::from(!o.ok);
+        }
+        if !any_bad {
+            return false;
+        }
+        // A lane failed (rare): it gets its old state back (`x` from the chunk's copy in
+        // `inp`), and the same evaluation again gives the code of its first failing check.
+        let (x0s, x1s) = (at(C_X), at(C_X + 1));
+        for i in 0..len {
+            if code[i] != 0 {
+                [xa[i], xb[i]] = [x0s[i], x1s[i]];
+                [c00[i], c01[i], c11[i]] = [old_p00[i], old_p01[i], old_p11[i]];
+                [ua[i], ub[i]] = [old_u0[i], old_u1[i]];
+                let o = lane_update::<IDENT, CONST_W, UNIT_DT>(&lc, &lane_in!(i));
+                // (0 only with a non-finite normal, which the generator never gives.)
+                code[i] = if o.code != 0 { o.code } else { CODE_NON_FINITE };
+            }
+        }
+        true
     }
-    true
 }
 
 impl ClosedLoopBlock {

@@ -58,75 +58,83 @@ fn reduce(a: &[f64; LANES]) -> f64 {
     (u[0] + u[2]) + (u[1] + u[3])
 }
 
-/// `Σ x`.
-pub(super) fn sum(x: &[f64]) -> f64 {
-    let mut acc = [0.0; LANES];
-    let mut it = x.chunks_exact(LANES);
-    for ch in &mut it {
-        for l in 0..LANES {
-            acc[l] += ch[l];
+cito_paths::multiversion! {
+    /// `Σ x`.
+    pub(super) fn sum(x: &[f64]) -> f64 {
+        let mut acc = [0.0; LANES];
+        let mut it = x.chunks_exact(LANES);
+        for ch in &mut it {
+            for l in 0..LANES {
+                acc[l] += ch[l];
+            }
         }
+        let mut s = reduce(&acc);
+        for &v in it.remainder() {
+            s += v;
+        }
+        s
     }
-    let mut s = reduce(&acc);
-    for &v in it.remainder() {
-        s += v;
-    }
-    s
 }
 
-/// `(Σ (x − μ), Σ (x − μ)²)`.
-pub(super) fn dev(x: &[f64], mu: f64) -> (f64, f64) {
-    let mut a1 = [0.0; LANES];
-    let mut a2 = [0.0; LANES];
-    let mut it = x.chunks_exact(LANES);
-    for ch in &mut it {
-        for l in 0..LANES {
-            let d = ch[l] - mu;
-            a1[l] += d;
-            a2[l] += d * d;
+cito_paths::multiversion! {
+    /// `(Σ (x − μ), Σ (x − μ)²)`.
+    pub(super) fn dev(x: &[f64], mu: f64) -> (f64, f64) {
+        let mut a1 = [0.0; LANES];
+        let mut a2 = [0.0; LANES];
+        let mut it = x.chunks_exact(LANES);
+        for ch in &mut it {
+            for l in 0..LANES {
+                let d = ch[l] - mu;
+                a1[l] += d;
+                a2[l] += d * d;
+            }
         }
+        let (mut s1, mut s2) = (reduce(&a1), reduce(&a2));
+        for &v in it.remainder() {
+            let d = v - mu;
+            s1 += d;
+            s2 += d * d;
+        }
+        (s1, s2)
     }
-    let (mut s1, mut s2) = (reduce(&a1), reduce(&a2));
-    for &v in it.remainder() {
-        let d = v - mu;
-        s1 += d;
-        s2 += d * d;
-    }
-    (s1, s2)
 }
 
-/// `Σ (x − μ)`: the first sum of [`dev`], the same bits.
-pub(super) fn dev_sum(x: &[f64], mu: f64) -> f64 {
-    let mut a1 = [0.0; LANES];
-    let mut it = x.chunks_exact(LANES);
-    for ch in &mut it {
-        for l in 0..LANES {
-            a1[l] += ch[l] - mu;
+cito_paths::multiversion! {
+    /// `Σ (x − μ)`: the first sum of [`dev`], the same bits.
+    pub(super) fn dev_sum(x: &[f64], mu: f64) -> f64 {
+        let mut a1 = [0.0; LANES];
+        let mut it = x.chunks_exact(LANES);
+        for ch in &mut it {
+            for l in 0..LANES {
+                a1[l] += ch[l] - mu;
+            }
         }
+        let mut s1 = reduce(&a1);
+        for &v in it.remainder() {
+            s1 += v - mu;
+        }
+        s1
     }
-    let mut s1 = reduce(&a1);
-    for &v in it.remainder() {
-        s1 += v - mu;
-    }
-    s1
 }
 
-/// `Σ (x − μx)(y − μy)`.
-pub(super) fn cross(x: &[f64], mx: f64, y: &[f64], my: f64) -> f64 {
-    let y = &y[..x.len()];
-    let mut acc = [0.0; LANES];
-    let mut ix = x.chunks_exact(LANES);
-    let mut iy = y.chunks_exact(LANES);
-    for (cx, cy) in (&mut ix).zip(&mut iy) {
-        for l in 0..LANES {
-            acc[l] += (cx[l] - mx) * (cy[l] - my);
+cito_paths::multiversion! {
+    /// `Σ (x − μx)(y − μy)`.
+    pub(super) fn cross(x: &[f64], mx: f64, y: &[f64], my: f64) -> f64 {
+        let y = &y[..x.len()];
+        let mut acc = [0.0; LANES];
+        let mut ix = x.chunks_exact(LANES);
+        let mut iy = y.chunks_exact(LANES);
+        for (cx, cy) in (&mut ix).zip(&mut iy) {
+            for l in 0..LANES {
+                acc[l] += (cx[l] - mx) * (cy[l] - my);
+            }
         }
+        let mut s = reduce(&acc);
+        for (&a, &b) in ix.remainder().iter().zip(iy.remainder()) {
+            s += (a - mx) * (b - my);
+        }
+        s
     }
-    let mut s = reduce(&acc);
-    for (&a, &b) in ix.remainder().iter().zip(iy.remainder()) {
-        s += (a - mx) * (b - my);
-    }
-    s
 }
 
 /// `(Σ w, Σ w², #live)` of the effective weights.
@@ -491,6 +499,45 @@ mod tests {
                     p += 1;
                 }
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod width_tests {
+    use super::*;
+    use cito_paths::simd::force_wide;
+
+    #[test]
+    fn kernels_do_not_depend_on_the_vector_width() {
+        for n in [5usize, 16, 37, 128, 1000, 4099] {
+            let x: Vec<f64> = (0..n)
+                .map(|i| ((i * 7919) % 1013) as f64 * 0.37 - 90.0)
+                .collect();
+            let y: Vec<f64> = (0..n)
+                .map(|i| ((i * 104_729) % 997) as f64 * 1e-3 + 0.1)
+                .collect();
+            assert!(force_wide(false));
+            let a = (
+                sum(&x),
+                dev(&x, 1.3),
+                dev_sum(&x, 1.3),
+                cross(&x, 1.3, &y, 0.2),
+            );
+            if !force_wide(true) {
+                return;
+            }
+            let b = (
+                sum(&x),
+                dev(&x, 1.3),
+                dev_sum(&x, 1.3),
+                cross(&x, 1.3, &y, 0.2),
+            );
+            assert_eq!(a.0.to_bits(), b.0.to_bits(), "sum n={n}");
+            assert_eq!(a.1.0.to_bits(), b.1.0.to_bits(), "dev.0 n={n}");
+            assert_eq!(a.1.1.to_bits(), b.1.1.to_bits(), "dev.1 n={n}");
+            assert_eq!(a.2.to_bits(), b.2.to_bits(), "dev_sum n={n}");
+            assert_eq!(a.3.to_bits(), b.3.to_bits(), "cross n={n}");
         }
     }
 }
