@@ -97,8 +97,14 @@ pub(crate) fn run(args: &BenchArgs) -> Result<ExitCode> {
     if args.threads.is_empty() || args.threads.contains(&0) {
         anyhow::bail!("--threads: give thread counts of at least 1, e.g. --threads 1,2");
     }
+    // The vector width of the hot loops (`CITO_SIMD`) moves every figure: say which.
+    let width = if cito_paths::simd::wide() {
+        "AVX-512"
+    } else {
+        "AVX2"
+    };
     println!(
-        "cito bench: N = {} paths, K = {} steps, block {}, median of {} rounds (thread counts in turn; scaling: median ratio to the first)",
+        "cito bench: N = {} paths, K = {} steps, block {}, median of {} rounds (thread counts in turn; scaling: median ratio to the first); hot loops {width} (CITO_SIMD)",
         args.paths, args.steps, args.block, args.repeats
     );
     let mut cases: Vec<Case> = Vec::new();
