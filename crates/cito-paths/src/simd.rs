@@ -4,17 +4,17 @@
 //! Each hot loop — the normal generator, the 2-D closed-loop kernel, the limit
 //! cycle's block functions, the quadratic target's linearisation, the statistics'
 //! sums — is compiled twice, as written and once more with AVX-512 enabled
-//! ([`multiversion!`]); on a CPU with AVX-512 (F, VL, DQ, BW) the second copy runs:
+//! ([`multiversion!`](crate::multiversion)); on a CPU with AVX-512 (F, VL, DQ, BW) the second copy runs:
 //! 8 lanes and 32 registers.
 //!
 //! **The bits do not depend on the choice.** Both copies are the same Rust code, and
 //! the code asks for every fused multiply-add it uses (`mul_add`), sums in a fixed
 //! order of its own (16 accumulator lanes, whatever the vector width) and never lets
 //! the compiler reassociate; vectorising a loop over independent lanes 4 or 8 at a
-//! time then computes the same value for every lane. The test
-//! `tests/vector_width.rs` of `cito-samplers` runs the samplers both ways in one
-//! process and compares the bits; `scripts/check-bytes.sh` compares whole outputs of
-//! `CITO_SIMD=avx2` against the default.
+//! time then computes the same value for every lane. The tests `vector_width.rs`
+//! (the workspace's, and those of `cito-paths` and `cito-model`) run the loops and
+//! whole `cito run`s both ways and compare the bits; `CITO_SIMD=avx2
+//! scripts/check-bytes.sh` compares every output against the default.
 //!
 //! `CITO_SIMD` (read once, at the first hot loop): unset or `auto` picks AVX-512
 //! where the CPU has it, `avx2` keeps the x86-64-v3 copies (to compare, or to measure
