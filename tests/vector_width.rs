@@ -3,11 +3,13 @@
 //! (the x86-64-v3 copies) and the default (the AVX-512 copies), and the two Parquet
 //! files must be byte-identical. The cases cover every sampler on the paper's 2-D
 //! scenarios (the multiversioned normal generator, closed-loop kernel, limit-cycle and
-//! quadratic-target block functions and summation kernels), a short last chunk and
-//! block (`--block 333`, 1000 paths: chunks of 128 lanes with a remainder that is not
-//! a multiple of 8), a failure-heavy closed-loop run on the log barrier, and two
-//! threads. Deterministic: no α; each case's twin is the same comparison against a run
-//! with another seed, which must differ (so the comparison can see a difference).
+//! quadratic-target block functions, summation kernels, the weighted sampler's linear
+//! weights, weighted sums and resampling slots), a short last chunk and block
+//! (`--block 333`, 1000 paths: chunks of 128 lanes with a remainder that is not a
+//! multiple of 8; for the weighted sampler with resampling at every step), a
+//! failure-heavy closed-loop run on the log barrier, and two threads. Deterministic:
+//! no α; each case's twin is the same comparison against a run with another seed,
+//! which must differ (so the comparison can see a difference).
 //!
 //! On a CPU without AVX-512 the wide copies cannot run; the test then checks that
 //! `CITO_SIMD=avx512` is refused with a clear error and that `avx2` and the default
@@ -46,6 +48,20 @@ const CASES: &[(&str, &str, &[&str])] = &[
         "paper-quadratic-target.toml",
         "weighted",
         &["--paths", "1000", "--steps", "40", "--threads", "2"],
+    ),
+    (
+        "paper-quadratic-target.toml",
+        "weighted",
+        &[
+            "--paths",
+            "1000",
+            "--steps",
+            "40",
+            "--block",
+            "333",
+            "--resample-threshold",
+            "1",
+        ],
     ),
     (
         "paper-log-barrier.toml",

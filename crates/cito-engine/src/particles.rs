@@ -598,36 +598,39 @@ fn gather_sorted(
     }
 }
 
-/// `a[i] = #{j < N : (j + u) · step < off + f · cum[i]}` for one block (see
-/// [`systematic`]), in one vectorised pass: the closed form `⌈S/step − u⌉` clamped to
-/// `[0, N]`, moved by one slot where rounding put it on the wrong side of a position.
-///
-/// One slot is enough: the closed form is within `3εN` of the real `S/step − u`, and
-/// each computed position within `2ε(j + 1)` slots of its real value, so the estimate
-/// and the exact count can only differ when both are within `~5εN ≪ 1` of the same
-/// integer, i.e. by at most one (`N < 2³²`). The correction compares against the
-/// computed positions themselves, so the result is the exact count.
-pub(crate) fn first_slots(
-    cum: &[f64],
-    f: f64,
-    off: f64,
-    u: f64,
-    step: f64,
-    n: usize,
-    a: &mut [u32],
-) {
-    let nf = n as f64;
-    let inv_step = 1.0 / step;
-    let pos = |j: f64| (j + u) * step;
-    // 2⁵²: `(v + 2⁵²).to_bits()` holds the integer `0 ≤ v < 2³²` in its low bits.
-    const TWO52: f64 = 4_503_599_627_370_496.0;
-    for (a, &c) in a[..cum.len()].iter_mut().zip(cum) {
-        let s = off + f * c;
-        let j = (s * inv_step - u).ceil().max(0.0).min(nf);
-        let down = (j > 0.0) & (pos(j - 1.0) >= s);
-        let up = (j < nf) & (pos(j) < s);
-        let j = j - if down { 1.0 } else { 0.0 } + if up { 1.0 } else { 0.0 };
-        *a = (j + TWO52).to_bits() as u32;
+cito_paths::multiversion! {
+    /// `a[i] = #{j < N : (j + u) · step < off + f · cum[i]}` for one block (see
+    /// [`systematic`]), in one vectorised pass: the closed form `⌈S/step − u⌉` clamped to
+    /// `[0, N]`, moved by one slot where rounding put it on the wrong side of a position.
+    ///
+    /// One slot is enough: the closed form is within `3εN` of the real `S/step − u`, and
+    /// each computed position within `2ε(j + 1)` slots of its real value, so the estimate
+    /// and the exact count can only differ when both are within `~5εN ≪ 1` of the same
+    /// integer, i.e. by at most one (`N < 2³²`). The correction compares against the
+    /// computed positions themselves, so the result is the exact count. Compiled for both
+    /// vector widths (`cito_paths::simd`).
+    pub(crate) fn first_slots(
+        cum: &[f64],
+        f: f64,
+        off: f64,
+        u: f64,
+        step: f64,
+        n: usize,
+        a: &mut [u32],
+    ) {
+        let nf = n as f64;
+        let inv_step = 1.0 / step;
+        let pos = |j: f64| (j + u) * step;
+        // 2⁵²: `(v + 2⁵²).to_bits()` holds the integer `0 ≤ v < 2³²` in its low bits.
+        const TWO52: f64 = 4_503_599_627_370_496.0;
+        for (a, &c) in a[..cum.len()].iter_mut().zip(cum) {
+            let s = off + f * c;
+            let j = (s * inv_step - u).ceil().max(0.0).min(nf);
+            let down = (j > 0.0) & (pos(j - 1.0) >= s);
+            let up = (j < nf) & (pos(j) < s);
+            let j = j - if down { 1.0 } else { 0.0 } + if up { 1.0 } else { 0.0 };
+            *a = (j + TWO52).to_bits() as u32;
+        }
     }
 }
 
@@ -733,9 +736,18 @@ mod tests {
     }
 
     /// The closed form with its one-slot correction equals the count by brute force,
-    /// including totals that land exactly on (or one ulp around) positions.
+    /// including totals that land exactly on (or one ulp around) positions, at both
+    /// vector widths (`cito_paths::simd`; the wide one where the CPU has it).
     #[test]
     fn first_slots_are_exact_counts() {
+        for wide in [false, true] {
+            if cito_paths::simd::force_wide(wide) {
+                first_slots_are_exact_counts_here();
+            }
+        }
+    }
+
+    fn first_slots_are_exact_counts_here() {
         let n = 1000usize;
         for (u, total) in [(0.0, 1.0), (0.5, 1.0), (0.999_999_9, 7.3), (0.123, 1e-3)] {
             let step = total / n as f64;

@@ -302,6 +302,20 @@ cito_paths::multiversion! {
     }
 }
 
+cito_paths::multiversion! {
+    /// `V = ½ (w00 a² + (w01 + w10) a b + w11 b²)` at `(a, b) = x − d`, every point,
+    /// as `½ (a (w00 a + w01 b) + b (w10 a + w11 b))`.
+    fn quad_value_2d_block(w: [f64; 4], d: [f64; 2], x0: &[f64], x1: &[f64], v: &mut [f64]) {
+        let n = v.len();
+        let (x0, x1) = (&x0[..n], &x1[..n]);
+        let (w00, w01, w10, w11) = (w[0], w[1], w[2], w[3]);
+        for i in 0..n {
+            let (a, b) = (x0[i] - d[0], x1[i] - d[1]);
+            v[i] = 0.5 * (a * (w00 * a + w01 * b) + b * (w10 * a + w11 * b));
+        }
+    }
+}
+
 /// Largest residual dimension of the built-ins' block overrides (a stack buffer for
 /// the target); larger ones use the per-point default.
 const BLOCK_DIM: usize = 16;
@@ -418,12 +432,8 @@ impl Potential for QuadraticTarget {
         let mut d = [0.0; 2];
         self.target.eval(at.t, &mut d);
         let w = &self.form.w;
-        let (w00, w01, w10, w11) = (w[0], w[1], w[2], w[3]);
         let (x1, x2) = xs.split_at(n);
-        for ((o, a), b) in out[..n].iter_mut().zip(x1).zip(&x2[..n]) {
-            let (a, b) = (a - d[0], b - d[1]);
-            *o = 0.5 * (a * (w00 * a + w01 * b) + b * (w10 * a + w11 * b));
-        }
+        quad_value_2d_block([w[0], w[1], w[2], w[3]], d, x1, x2, &mut out[..n]);
     }
     fn linearize_block(
         &self,

@@ -2,8 +2,9 @@
 //!
 //! The build targets x86-64-v3 (AVX2 + FMA, 4 lanes of `f64`, 16 vector registers).
 //! Each hot loop — the normal generator, the 2-D closed-loop kernel, the limit
-//! cycle's block functions, the quadratic target's linearisation, the statistics'
-//! sums — is compiled twice, as written and once more with AVX-512 enabled
+//! cycle's block functions, the quadratic target's value and linearisation, the
+//! statistics' sums (weighted ones too), the weighted sampler's linear weights and
+//! resampling slots — is compiled twice, as written and once more with AVX-512 enabled
 //! ([`multiversion!`](crate::multiversion)); on a CPU with AVX-512 (F, VL, DQ, BW) the second copy runs:
 //! 8 lanes and 32 registers.
 //!
@@ -107,7 +108,8 @@ pub fn force_wide(wide: bool) -> bool {
 /// [`wide`] says so. The body is the same code, so the result is the same bits.
 ///
 /// For free functions with plain `name: Type` arguments and optionally const
-/// generics (`fn f<const A: bool>(…)`). The function's attributes stay on the
+/// generics (`fn f<const A: bool>(…)`) or type parameters with one bound each
+/// (`fn f<T: Trait>(…)`), not both. The function's attributes stay on the
 /// dispatching function, into which the x86-64-v3 copy is inlined (so that path
 /// costs what the function cost before: one load and branch more per call); the
 /// AVX-512 copy is a function of its own.
@@ -145,6 +147,34 @@ macro_rules! multiversion {
                 return unsafe { avx512 $(::<$($cn),+>)? ($($arg),*) };
             }
             portable $(::<$($cn),+>)? ($($arg),*)
+        }
+    };
+    (
+        $(#[$meta:meta])*
+        $vis:vis fn $name:ident <$($tn:ident : $tb:path),+ $(,)?>
+            ($($arg:ident : $ty:ty),* $(,)?) $(-> $ret:ty)?
+        $body:block
+    ) => {
+        $(#[$meta])*
+        #[allow(unsafe_code, clippy::too_many_arguments)]
+        $vis fn $name <$($tn: $tb),+> ($($arg: $ty),*) $(-> $ret)? {
+            // As in the arm above, with type parameters instead of const ones.
+            #[inline(always)]
+            #[allow(clippy::too_many_arguments)]
+            fn portable <$($tn: $tb),+> ($($arg: $ty),*) $(-> $ret)? $body
+
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw")]
+            #[inline(never)]
+            #[allow(clippy::too_many_arguments)]
+            fn avx512 <$($tn: $tb),+> ($($arg: $ty),*) $(-> $ret)? $body
+
+            #[cfg(target_arch = "x86_64")]
+            if $crate::simd::wide() {
+                // SAFETY: as in the arm above.
+                return unsafe { avx512::<$($tn),+>($($arg),*) };
+            }
+            portable::<$($tn),+>($($arg),*)
         }
     };
 }

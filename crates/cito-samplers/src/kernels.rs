@@ -169,6 +169,18 @@ pub fn inclusive_prefix(w: &[f64], cum: &mut [f64]) -> f64 {
 /// variant, which the weighted sampler's weights have always used).
 pub use cito_stats::exp_nonpos_deg12 as exp_nonpos;
 
+cito_paths::multiversion! {
+    /// The linear weights `w[i] = exp(log_w[i] − lmax)` ([`exp_nonpos`]), compiled
+    /// for both vector widths (`cito_paths::simd`): the map is the weighted
+    /// sampler's widest loop after the normals.
+    pub fn linear_weights(log_w: &[f64], lmax: f64, w: &mut [f64]) {
+        let w = &mut w[..log_w.len()];
+        for (w, lw) in w.iter_mut().zip(log_w) {
+            *w = exp_nonpos(lw - lmax);
+        }
+    }
+}
+
 /// Independent accumulator lanes of the weight reductions below (they vectorise and
 /// keep a fixed summation order).
 const LANES: usize = 8;
@@ -371,6 +383,35 @@ mod tests {
         assert_eq!(inclusive_prefix(&w, &mut c), 3.75);
         assert_eq!(c, [0.5, 0.5, 0.75, 1.75, 1.75, 1.75, 3.75]);
         assert_eq!(inclusive_prefix(&[], &mut []), 0.0);
+    }
+
+    /// The map of the weighted sampler's linear weights gives the bits of
+    /// [`exp_nonpos`] point by point at both vector widths (the wide one where the CPU
+    /// has it), for lengths with every remainder, `−∞` and NaN log-weights included;
+    /// the twin, another maximum, changes them.
+    #[test]
+    fn linear_weights_are_exp_nonpos_at_both_widths() {
+        for n in [1usize, 7, 8, 9, 31, 1000, 4097] {
+            let lw: Vec<f64> = (0..n)
+                .map(|i| match i % 13 {
+                    5 => f64::NEG_INFINITY,
+                    9 => f64::NAN,
+                    k => -((i * 7919 % 1009) as f64) * 0.37 - k as f64 * 40.0,
+                })
+                .collect();
+            let want: Vec<u64> = lw.iter().map(|v| exp_nonpos(v - 0.5).to_bits()).collect();
+            for wide in [false, true] {
+                if !cito_paths::simd::force_wide(wide) {
+                    continue;
+                }
+                let mut w = vec![f64::NAN; n];
+                linear_weights(&lw, 0.5, &mut w);
+                let got: Vec<u64> = w.iter().map(|v| v.to_bits()).collect();
+                assert_eq!(got, want, "n = {n}, wide = {wide}");
+                linear_weights(&lw, 0.75, &mut w);
+                assert_ne!(w.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), want);
+            }
+        }
     }
 
     #[test]

@@ -24,7 +24,7 @@ pub mod guided;
 pub mod tempered;
 
 use crate::em::{euler_maruyama, initial_block, noise_factor, refresh_noise_factor};
-use crate::kernels::{exp_nonpos, inclusive_prefix, max_and_dead, reweight_max};
+use crate::kernels::{inclusive_prefix, linear_weights, max_and_dead, reweight_max};
 use crate::{
     BlockRange, BlockReport, Particles, Reference, SampleError, Sampler, SamplerInfo, Weights,
 };
@@ -239,9 +239,7 @@ impl WeightedBlock {
         }
         // A plain map (the loop vectoriser handles the exp), then the prefix sums that
         // resampling uses, whose last entry is the block's total.
-        for (w, lw) in self.w.iter_mut().zip(&self.log_w) {
-            *w = exp_nonpos(lw - lmax);
-        }
+        linear_weights(&self.log_w, lmax, &mut self.w);
         let sum = inclusive_prefix(&self.w, &mut self.cum);
         self.log_sum = lmax + sum.ln();
     }

@@ -137,119 +137,129 @@ cito_paths::multiversion! {
     }
 }
 
-/// `(Σ w, Σ w², #live)` of the effective weights.
-pub(super) fn weights<T: Wt>(w: &[T], scale: f64) -> (f64, f64, u64) {
-    let mut a1 = [0.0; LANES];
-    let mut a2 = [0.0; LANES];
-    let mut n = [0u64; LANES];
-    let mut it = w.chunks_exact(LANES);
-    for ch in &mut it {
-        for l in 0..LANES {
-            let (live, we) = (ch[l].live(), ch[l].value(scale));
-            a1[l] += keep(live, we);
-            a2[l] += keep(live, we * we);
-            n[l] += u64::from(live);
+cito_paths::multiversion! {
+    /// `(Σ w, Σ w², #live)` of the effective weights.
+    pub(super) fn weights<T: Wt>(w: &[T], scale: f64) -> (f64, f64, u64) {
+        let mut a1 = [0.0; LANES];
+        let mut a2 = [0.0; LANES];
+        let mut n = [0u64; LANES];
+        let mut it = w.chunks_exact(LANES);
+        for ch in &mut it {
+            for l in 0..LANES {
+                let (live, we) = (ch[l].live(), ch[l].value(scale));
+                a1[l] += keep(live, we);
+                a2[l] += keep(live, we * we);
+                n[l] += u64::from(live);
+            }
         }
+        let (mut s1, mut s2) = (reduce(&a1), reduce(&a2));
+        let mut cnt: u64 = n.iter().sum();
+        for &v in it.remainder() {
+            let (live, we) = (v.live(), v.value(scale));
+            s1 += keep(live, we);
+            s2 += keep(live, we * we);
+            cnt += u64::from(live);
+        }
+        (s1, s2, cnt)
     }
-    let (mut s1, mut s2) = (reduce(&a1), reduce(&a2));
-    let mut cnt: u64 = n.iter().sum();
-    for &v in it.remainder() {
-        let (live, we) = (v.live(), v.value(scale));
-        s1 += keep(live, we);
-        s2 += keep(live, we * we);
-        cnt += u64::from(live);
-    }
-    (s1, s2, cnt)
 }
 
-/// `Σ w x` over live points.
-pub(super) fn wsum<T: Wt>(w: &[T], scale: f64, x: &[f64]) -> f64 {
-    let x = &x[..w.len()];
-    let mut acc = [0.0; LANES];
-    let mut iw = w.chunks_exact(LANES);
-    let mut ix = x.chunks_exact(LANES);
-    for (cw, cx) in (&mut iw).zip(&mut ix) {
-        for l in 0..LANES {
-            acc[l] += keep(cw[l].live(), cw[l].value(scale) * cx[l]);
+cito_paths::multiversion! {
+    /// `Σ w x` over live points.
+    pub(super) fn wsum<T: Wt>(w: &[T], scale: f64, x: &[f64]) -> f64 {
+        let x = &x[..w.len()];
+        let mut acc = [0.0; LANES];
+        let mut iw = w.chunks_exact(LANES);
+        let mut ix = x.chunks_exact(LANES);
+        for (cw, cx) in (&mut iw).zip(&mut ix) {
+            for l in 0..LANES {
+                acc[l] += keep(cw[l].live(), cw[l].value(scale) * cx[l]);
+            }
         }
+        let mut s = reduce(&acc);
+        for (&v, &xv) in iw.remainder().iter().zip(ix.remainder()) {
+            s += keep(v.live(), v.value(scale) * xv);
+        }
+        s
     }
-    let mut s = reduce(&acc);
-    for (&v, &xv) in iw.remainder().iter().zip(ix.remainder()) {
-        s += keep(v.live(), v.value(scale) * xv);
-    }
-    s
 }
 
-/// `(Σ w (x − μ), Σ w (x − μ)²)` over live points.
-pub(super) fn wdev<T: Wt>(w: &[T], scale: f64, x: &[f64], mu: f64) -> (f64, f64) {
-    let x = &x[..w.len()];
-    let mut a1 = [0.0; LANES];
-    let mut a2 = [0.0; LANES];
-    let mut iw = w.chunks_exact(LANES);
-    let mut ix = x.chunks_exact(LANES);
-    for (cw, cx) in (&mut iw).zip(&mut ix) {
-        for l in 0..LANES {
-            let live = cw[l].live();
-            let d = cx[l] - mu;
-            let wd = cw[l].value(scale) * d;
-            a1[l] += keep(live, wd);
-            a2[l] += keep(live, wd * d);
+cito_paths::multiversion! {
+    /// `(Σ w (x − μ), Σ w (x − μ)²)` over live points.
+    pub(super) fn wdev<T: Wt>(w: &[T], scale: f64, x: &[f64], mu: f64) -> (f64, f64) {
+        let x = &x[..w.len()];
+        let mut a1 = [0.0; LANES];
+        let mut a2 = [0.0; LANES];
+        let mut iw = w.chunks_exact(LANES);
+        let mut ix = x.chunks_exact(LANES);
+        for (cw, cx) in (&mut iw).zip(&mut ix) {
+            for l in 0..LANES {
+                let live = cw[l].live();
+                let d = cx[l] - mu;
+                let wd = cw[l].value(scale) * d;
+                a1[l] += keep(live, wd);
+                a2[l] += keep(live, wd * d);
+            }
         }
+        let (mut s1, mut s2) = (reduce(&a1), reduce(&a2));
+        for (&v, &xv) in iw.remainder().iter().zip(ix.remainder()) {
+            let live = v.live();
+            let d = xv - mu;
+            let wd = v.value(scale) * d;
+            s1 += keep(live, wd);
+            s2 += keep(live, wd * d);
+        }
+        (s1, s2)
     }
-    let (mut s1, mut s2) = (reduce(&a1), reduce(&a2));
-    for (&v, &xv) in iw.remainder().iter().zip(ix.remainder()) {
-        let live = v.live();
-        let d = xv - mu;
-        let wd = v.value(scale) * d;
-        s1 += keep(live, wd);
-        s2 += keep(live, wd * d);
-    }
-    (s1, s2)
 }
 
-/// `Σ w (x − μ)` over live points: the first sum of [`wdev`], the same bits.
-pub(super) fn wdev_sum<T: Wt>(w: &[T], scale: f64, x: &[f64], mu: f64) -> f64 {
-    let x = &x[..w.len()];
-    let mut a1 = [0.0; LANES];
-    let mut iw = w.chunks_exact(LANES);
-    let mut ix = x.chunks_exact(LANES);
-    for (cw, cx) in (&mut iw).zip(&mut ix) {
-        for l in 0..LANES {
-            let wd = cw[l].value(scale) * (cx[l] - mu);
-            a1[l] += keep(cw[l].live(), wd);
+cito_paths::multiversion! {
+    /// `Σ w (x − μ)` over live points: the first sum of [`wdev`], the same bits.
+    pub(super) fn wdev_sum<T: Wt>(w: &[T], scale: f64, x: &[f64], mu: f64) -> f64 {
+        let x = &x[..w.len()];
+        let mut a1 = [0.0; LANES];
+        let mut iw = w.chunks_exact(LANES);
+        let mut ix = x.chunks_exact(LANES);
+        for (cw, cx) in (&mut iw).zip(&mut ix) {
+            for l in 0..LANES {
+                let wd = cw[l].value(scale) * (cx[l] - mu);
+                a1[l] += keep(cw[l].live(), wd);
+            }
         }
+        let mut s1 = reduce(&a1);
+        for (&v, &xv) in iw.remainder().iter().zip(ix.remainder()) {
+            s1 += keep(v.live(), v.value(scale) * (xv - mu));
+        }
+        s1
     }
-    let mut s1 = reduce(&a1);
-    for (&v, &xv) in iw.remainder().iter().zip(ix.remainder()) {
-        s1 += keep(v.live(), v.value(scale) * (xv - mu));
-    }
-    s1
 }
 
-/// `Σ w (x − μx)(y − μy)` over live points.
-pub(super) fn wcross<T: Wt>(w: &[T], scale: f64, x: &[f64], mx: f64, y: &[f64], my: f64) -> f64 {
-    let n = w.len();
-    let (x, y) = (&x[..n], &y[..n]);
-    let mut acc = [0.0; LANES];
-    let mut iw = w.chunks_exact(LANES);
-    let mut ix = x.chunks_exact(LANES);
-    let mut iy = y.chunks_exact(LANES);
-    for ((cw, cx), cy) in (&mut iw).zip(&mut ix).zip(&mut iy) {
-        for l in 0..LANES {
-            let p = (cw[l].value(scale) * (cx[l] - mx)) * (cy[l] - my);
-            acc[l] += keep(cw[l].live(), p);
+cito_paths::multiversion! {
+    /// `Σ w (x − μx)(y − μy)` over live points.
+    pub(super) fn wcross<T: Wt>(w: &[T], scale: f64, x: &[f64], mx: f64, y: &[f64], my: f64) -> f64 {
+        let n = w.len();
+        let (x, y) = (&x[..n], &y[..n]);
+        let mut acc = [0.0; LANES];
+        let mut iw = w.chunks_exact(LANES);
+        let mut ix = x.chunks_exact(LANES);
+        let mut iy = y.chunks_exact(LANES);
+        for ((cw, cx), cy) in (&mut iw).zip(&mut ix).zip(&mut iy) {
+            for l in 0..LANES {
+                let p = (cw[l].value(scale) * (cx[l] - mx)) * (cy[l] - my);
+                acc[l] += keep(cw[l].live(), p);
+            }
         }
+        let mut s = reduce(&acc);
+        for ((&v, &xv), &yv) in iw
+            .remainder()
+            .iter()
+            .zip(ix.remainder())
+            .zip(iy.remainder())
+        {
+            s += keep(v.live(), (v.value(scale) * (xv - mx)) * (yv - my));
+        }
+        s
     }
-    let mut s = reduce(&acc);
-    for ((&v, &xv), &yv) in iw
-        .remainder()
-        .iter()
-        .zip(ix.remainder())
-        .zip(iy.remainder())
-    {
-        s += keep(v.live(), (v.value(scale) * (xv - mx)) * (yv - my));
-    }
-    s
 }
 
 /// Paths per tile of [`cross_pairs`] (a multiple of [`LANES`]): a tile's factors,
@@ -517,6 +527,31 @@ mod width_tests {
             let y: Vec<f64> = (0..n)
                 .map(|i| ((i * 104_729) % 997) as f64 * 1e-3 + 0.1)
                 .collect();
+            // Weights with dead points (0 and a flag false), and their weighted sums.
+            let w: Vec<f64> = (0..n)
+                .map(|i| {
+                    if i % 5 == 3 {
+                        0.0
+                    } else {
+                        0.1 + (i % 11) as f64
+                    }
+                })
+                .collect();
+            let live: Vec<bool> = w.iter().map(|&v| v > 0.0).collect();
+            let weighted = || {
+                let mut v = vec![
+                    wsum(&w, 0.7, &x),
+                    wdev_sum(&w, 0.7, &x, 1.3),
+                    wcross(&w, 0.7, &x, 1.3, &y, 0.2),
+                    wsum(&live, 1.0, &x),
+                    wcross(&live, 1.0, &x, 1.3, &y, 0.2),
+                ];
+                let (a, b) = wdev(&w, 0.7, &x, 1.3);
+                let (c, d, k) = weights(&w, 0.7);
+                let (e, f, l) = weights(&live, 1.0);
+                v.extend([a, b, c, d, e, f, k as f64, l as f64]);
+                v.iter().map(|v| v.to_bits()).collect::<Vec<u64>>()
+            };
             assert!(force_wide(false));
             let a = (
                 sum(&x),
@@ -524,6 +559,7 @@ mod width_tests {
                 dev_sum(&x, 1.3),
                 cross(&x, 1.3, &y, 0.2),
             );
+            let wa = weighted();
             if !force_wide(true) {
                 return;
             }
@@ -533,6 +569,7 @@ mod width_tests {
                 dev_sum(&x, 1.3),
                 cross(&x, 1.3, &y, 0.2),
             );
+            assert_eq!(weighted(), wa, "weighted kernels n={n}");
             assert_eq!(a.0.to_bits(), b.0.to_bits(), "sum n={n}");
             assert_eq!(a.1.0.to_bits(), b.1.0.to_bits(), "dev.0 n={n}");
             assert_eq!(a.1.1.to_bits(), b.1.1.to_bits(), "dev.1 n={n}");
