@@ -78,20 +78,21 @@ pub use cito_samplers as samplers;
 pub use cito_stats as stats;
 pub use cito_validate as validate;
 
-/// The items most programs use: `use cito::prelude::*;`.
-///
-/// * Models: [`Model`], [`Drift`], [`Potential`], [`At`], [`ModelSpec`],
-///   [`ItoModel`], [`NoPotential`], [`Scenario`], [`LoadOptions`], [`ModelVisitor`].
-/// * Samplers: [`Sampler`], [`SamplerInfo`], [`Reference`], [`BlockRange`],
-///   [`BlockReport`], [`Weights`], [`SampleError`].
-/// * Engine: [`run`], [`run_sampler`], [`run_collecting`], [`with_threads`],
-///   [`quantile_collector`], [`registry`], [`RunConfig`], [`RunOutput`],
-///   [`StepSummary`], [`PathRecord`], [`Collector`], [`Quantiles`], [`Silent`],
-///   [`Progress`], [`EngineError`].
-/// * Moments: [`trajectory`], [`UpdateForm`], [`StepMoments`].
-/// * Validation: [`CaseSpec`], [`run_case_of`], [`finish`].
-/// * Random streams: [`BlockNormals`], [`PathNormals`].
 pub mod prelude {
+    //! The items most programs use: `use cito::prelude::*;`.
+    //!
+    //! * Models: [`Model`], [`Drift`], [`Potential`], [`At`], [`ModelSpec`],
+    //!   [`ItoModel`], [`NoPotential`], [`Scenario`], [`LoadOptions`], [`ModelVisitor`].
+    //! * Samplers: [`Sampler`], [`SamplerInfo`], [`Reference`], [`BlockRange`],
+    //!   [`BlockReport`], [`Weights`], [`SampleError`].
+    //! * Engine: [`run`], [`run_sampler`], [`run_collecting`], [`with_threads`],
+    //!   [`quantile_collector`], [`registry`], [`RunConfig`], [`RunOutput`],
+    //!   [`StepSummary`], [`PathRecord`], [`Collector`], [`Quantiles`], [`Silent`],
+    //!   [`Progress`], [`EngineError`].
+    //! * Moments: [`trajectory`], [`UpdateForm`], [`StepMoments`].
+    //! * Validation: [`CaseSpec`], [`run_case_of`], [`finish`].
+    //! * Random streams: [`BlockNormals`], [`PathNormals`].
+
     pub use cito_engine::{
         Collector, EngineError, PathRecord, Progress, Quantiles, RunConfig, RunOutput, Silent,
         StepSummary, quantile_collector, registry, run, run_collecting, run_sampler, with_threads,

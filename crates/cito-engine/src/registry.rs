@@ -1,6 +1,6 @@
 //! The samplers cito knows by name: the one place that maps a name to an
-//! implementation of [`Sampler`]. A new sampler is its file in `cito-samplers` plus
-//! one entry in [`SAMPLERS`] and one arm in [`run`].
+//! implementation of [`Sampler`](cito_samplers::Sampler). A new sampler is its file in
+//! `cito-samplers` plus one entry in [`SAMPLERS`] and one arm in `run`.
 
 use crate::{Collector, Covariance, EngineError, Progress, RunConfig, RunOutput, run_sampler};
 use cito_model::Model;

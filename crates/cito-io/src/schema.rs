@@ -523,7 +523,8 @@ pub mod moments {
 /// q75_<a>, q95_<a> for each state a]` (the quantile columns only when the run asked
 /// for quantiles). A run with `--stats diag` has only the diagonal `cov_<a>_<a>…`
 /// (`u_cov_<u>_<u>…`), one with `--stats mean` no `cov_` (`u_cov_`) column at all
-/// ([`Stats`], metadata [`super::meta::STATS`] and [`super::meta::CONTROL_STATS`]).
+/// ([`ensemble::Stats`], metadata [`meta::STATS`] and
+/// [`meta::CONTROL_STATS`]).
 pub mod ensemble {
     use super::{ColumnSpec, ColumnType, triangle, vector};
 

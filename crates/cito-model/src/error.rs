@@ -63,7 +63,7 @@ pub enum ModelError {
         asymmetry: f64,
     },
     /// A matrix that must be positive definite is not: a Cholesky pivot is at most
-    /// [`PIVOT_REL_TOL`](crate::dense::PIVOT_REL_TOL) times its largest diagonal entry.
+    /// [`crate::dense::PIVOT_REL_TOL`] times its largest diagonal entry.
     #[error(
         "`{param}` must be positive definite (Cholesky pivot {} is {:.3e}, not above {:.3e} = {:e} × the largest diagonal entry)",
         .pivot.index, .pivot.pivot, .pivot.threshold, PIVOT_REL_TOL

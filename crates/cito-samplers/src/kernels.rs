@@ -232,7 +232,7 @@ fn load4(s: &[f64]) -> f64x4 {
 
 /// `log_w −= V Δt` (`−∞` where `V` is `+∞`, outside the domain, or NaN, a non-finite
 /// state), and the largest new log-weight with the count of `−∞` ones, in one pass
-/// (lane-wise vector code, see [`MaxDead`]).
+/// (lane-wise vector code, see `MaxDead`).
 pub fn reweight_max(log_w: &mut [f64], v: &[f64], dt: f64) -> (f64, u64) {
     let v = &v[..log_w.len()];
     let vdt = f64x4::splat(dt);
@@ -263,7 +263,7 @@ pub fn reweight_max(log_w: &mut [f64], v: &[f64], dt: f64) -> (f64, u64) {
 }
 
 /// The largest log-weight and the count of `−∞` ones (lane-wise vector code, see
-/// [`MaxDead`]).
+/// `MaxDead`).
 pub fn max_and_dead(log_w: &[f64]) -> (f64, u64) {
     let mut acc = MaxDead::new();
     let mut chunks = log_w.chunks_exact(LANES);

@@ -131,7 +131,7 @@ pub fn reference(
         })
 }
 
-/// The reference moments of `sampler` on any model (see [`reference`]).
+/// The reference moments of `sampler` on any model (see [`reference()`]).
 pub fn reference_of<M: Model>(
     model: &M,
     sampler: &'static SamplerInfo,
