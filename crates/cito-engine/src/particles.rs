@@ -536,26 +536,57 @@ fn systematic(
             // The ancestor of slot j is #{i : a_i ≤ j} = 1 + max{i : a_i ≤ j} (the a_i
             // increase): mark each slot with 1 + the last particle whose a_i is that
             // slot (plain stores, the later particle overwriting), then a running
-            // maximum from #{i : a_i < s0}.
-            let mut i = first.partition_point(|&a| (a as usize) < s0);
-            let base = i as u32;
+            // maximum from #{i : a_i < s0}. The particles that mark this block's slots
+            // are i0..i1, found by bisection, so the marking loop has no exit test of
+            // its own.
+            let i0 = first.partition_point(|&a| (a as usize) < s0);
+            let i1 = i0 + first[i0..].partition_point(|&a| (a as usize) < s1);
             let marks = &mut counts[..r.n];
             marks.fill(0);
-            while i < n_total && (first[i] as usize) < s1 {
-                marks[first[i] as usize - s0] = i as u32 + 1;
-                i += 1;
+            for (i, &a) in (i0..i1).zip(&first[i0..i1]) {
+                marks[a as usize - s0] = i as u32 + 1;
             }
-            let mut run = base;
-            for a in marks.iter_mut() {
-                run = run.max(*a);
-                *a = if run as usize >= n_total {
-                    last as u32
-                } else {
-                    run
-                };
-            }
+            running_max_clamped(marks, i0 as u32, n_total as u32, last as u32);
             gather_sorted(x, r.n, m, marks, b, blocks);
         });
+}
+
+/// `a[j] = max(base, a[0], …, a[j])`, then `clamp` where that is `≥ limit`: the
+/// running maximum of the systematic resampler's slot marks. A running maximum is one
+/// dependent compare-and-move per entry, so it is taken in four quarters at once (four
+/// independent chains, the first from `base`, the others from 0) and each quarter is
+/// then raised to the maximum of everything before it in a second, vectorised pass:
+/// `max` is associative, so the result is the plain scan's.
+fn running_max_clamped(a: &mut [u32], base: u32, limit: u32, clamp: u32) {
+    let q = a.len() / 4;
+    let (q0, rest) = a.split_at_mut(q);
+    let (q1, rest) = rest.split_at_mut(q);
+    let (q2, q3) = rest.split_at_mut(q);
+    let (mut r0, mut r1, mut r2, mut r3) = (base, 0u32, 0u32, 0u32);
+    for j in 0..q {
+        r0 = r0.max(q0[j]);
+        q0[j] = r0;
+        r1 = r1.max(q1[j]);
+        q1[j] = r1;
+        r2 = r2.max(q2[j]);
+        q2[j] = r2;
+        r3 = r3.max(q3[j]);
+        q3[j] = r3;
+    }
+    // The last quarter takes the remainder of the length too.
+    for v in &mut q3[q..] {
+        r3 = r3.max(*v);
+        *v = r3;
+    }
+    let c1 = r0;
+    let c2 = c1.max(r1);
+    let c3 = c2.max(r2);
+    for (part, carry) in [(q0, base), (q1, c1), (q2, c2), (q3, c3)] {
+        for v in part.iter_mut() {
+            let run = (*v).max(carry);
+            *v = if run >= limit { clamp } else { run };
+        }
+    }
 }
 
 /// `x[c * n + j] = ` coordinate `c` of particle `anc[j]` for non-decreasing ancestors:
@@ -686,7 +717,7 @@ impl<'a, 'o, 'r: 'o> Dest<'a, 'o, 'r> {
 
 #[cfg(test)]
 mod tests {
-    use super::{first_slots, gather_sorted};
+    use super::{first_slots, gather_sorted, running_max_clamped};
     use cito_samplers::{BlockRange, BlockReport};
 
     /// `gather_sorted` copies coordinate `c` of particle `anc[j]` into slot `j`, for
@@ -731,6 +762,50 @@ mod tests {
                         "m {m} slot {j}"
                     );
                 }
+            }
+        }
+    }
+
+    /// The four-chain running maximum equals the plain scan, for every length up to 41
+    /// (every remainder of the quarters), marks with gaps of zeros, a base above some
+    /// marks, and values at and past the limit (clamped); the twin, another base,
+    /// changes the result.
+    #[test]
+    fn running_max_clamped_is_the_plain_scan() {
+        let plain = |a: &[u32], base: u32, limit: u32, clamp: u32| -> Vec<u32> {
+            let mut run = base;
+            a.iter()
+                .map(|&v| {
+                    run = run.max(v);
+                    if run >= limit { clamp } else { run }
+                })
+                .collect()
+        };
+        let mut s = 0x2545_f491_4f6c_dd1du64;
+        for n in 0..=41usize {
+            let mut next = 0u32;
+            let marks: Vec<u32> = (0..n)
+                .map(|_| {
+                    s ^= s << 13;
+                    s ^= s >> 7;
+                    s ^= s << 17;
+                    if s.is_multiple_of(3) {
+                        0
+                    } else {
+                        next += 1 + (s % 4) as u32;
+                        next
+                    }
+                })
+                .collect();
+            for (base, limit) in [(0, u32::MAX), (3, 40), (7, 25), (0, 1)] {
+                let mut a = marks.clone();
+                running_max_clamped(&mut a, base, limit, 999);
+                assert_eq!(a, plain(&marks, base, limit, 999), "n {n} base {base}");
+            }
+            if n > 0 && marks[0] < 50 {
+                let mut a = marks.clone();
+                running_max_clamped(&mut a, 50, u32::MAX, 0);
+                assert_ne!(a, plain(&marks, 0, u32::MAX, 0), "n {n}: the base is seen");
             }
         }
     }
