@@ -4,9 +4,9 @@
 //! Each hot loop — the normal generator, the 2-D closed-loop kernel, the limit
 //! cycle's block functions, the quadratic target's value and linearisation, the
 //! statistics' sums (weighted ones too), the weighted sampler's linear weights and
-//! resampling slots — is compiled twice, as written and once more with AVX-512 enabled
-//! ([`multiversion!`](crate::multiversion)); on a CPU with AVX-512 (F, VL, DQ, BW) the second copy runs:
-//! 8 lanes and 32 registers.
+//! resampling slots — is compiled twice, as written and once more with AVX-512
+//! enabled ([`multiversion!`](crate::multiversion)); on a CPU with AVX-512 (F, VL, DQ,
+//! BW) the second copy runs: 8 lanes and 32 registers.
 //!
 //! **The bits do not depend on the choice.** Both copies are the same Rust code, and
 //! the code asks for every fused multiply-add it uses (`mul_add`), sums in a fixed
@@ -115,15 +115,15 @@ pub fn force_wide(wide: bool) -> bool {
 /// AVX-512 copy is a function of its own.
 #[macro_export]
 macro_rules! multiversion {
-    (
-        $(#[$meta:meta])*
-        $vis:vis fn $name:ident $(<$(const $cn:ident : $ct:ty),+ $(,)?>)?
-            ($($arg:ident : $ty:ty),* $(,)?) $(-> $ret:ty)?
-        $body:block
+    // The two copies and the dispatch, for both forms below: `[$decl]` is the generic
+    // parameter list as declared (or nothing), `[$turbofish]` the same names as
+    // generic arguments (or nothing), `[$ret]` the return type with its arrow.
+    (@copies [$($meta:meta)*] $vis:vis $name:ident [$($decl:tt)*] [$($turbofish:tt)*]
+        ($($arg:ident : $ty:ty),*) [$($ret:tt)*] $body:block
     ) => {
         $(#[$meta])*
         #[allow(unsafe_code, clippy::too_many_arguments)]
-        $vis fn $name $(<$(const $cn: $ct),+>)? ($($arg: $ty),*) $(-> $ret)? {
+        $vis fn $name $($decl)* ($($arg: $ty),*) $($ret)* {
             // The AVX-512 copy is a function of its own, its arguments its own
             // `noalias` parameters as the function's were (a body inlined into a
             // wrapper keeps only scoped alias metadata). The x86-64-v3 copy is inlined
@@ -132,21 +132,32 @@ macro_rules! multiversion {
             // arguments passed twice).
             #[inline(always)]
             #[allow(clippy::too_many_arguments)]
-            fn portable $(<$(const $cn: $ct),+>)? ($($arg: $ty),*) $(-> $ret)? $body
+            fn portable $($decl)* ($($arg: $ty),*) $($ret)* $body
 
             #[cfg(target_arch = "x86_64")]
             #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw")]
             #[inline(never)]
             #[allow(clippy::too_many_arguments)]
-            fn avx512 $(<$(const $cn: $ct),+>)? ($($arg: $ty),*) $(-> $ret)? $body
+            fn avx512 $($decl)* ($($arg: $ty),*) $($ret)* $body
 
             #[cfg(target_arch = "x86_64")]
             if $crate::simd::wide() {
                 // SAFETY: `wide()` is true only when the CPU has AVX-512 F, VL, DQ and
                 // BW (`cpu_has_avx512`), the features `avx512` is compiled for.
-                return unsafe { avx512 $(::<$($cn),+>)? ($($arg),*) };
+                return unsafe { avx512 $($turbofish)* ($($arg),*) };
             }
-            portable $(::<$($cn),+>)? ($($arg),*)
+            portable $($turbofish)* ($($arg),*)
+        }
+    };
+    (
+        $(#[$meta:meta])*
+        $vis:vis fn $name:ident $(<$(const $cn:ident : $ct:ty),+ $(,)?>)?
+            ($($arg:ident : $ty:ty),* $(,)?) $(-> $ret:ty)?
+        $body:block
+    ) => {
+        $crate::multiversion! { @copies [$($meta)*] $vis $name
+            [$(<$(const $cn: $ct),+>)?] [$(::<$($cn),+>)?]
+            ($($arg: $ty),*) [$(-> $ret)?] $body
         }
     };
     (
@@ -155,26 +166,9 @@ macro_rules! multiversion {
             ($($arg:ident : $ty:ty),* $(,)?) $(-> $ret:ty)?
         $body:block
     ) => {
-        $(#[$meta])*
-        #[allow(unsafe_code, clippy::too_many_arguments)]
-        $vis fn $name <$($tn: $tb),+> ($($arg: $ty),*) $(-> $ret)? {
-            // As in the arm above, with type parameters instead of const ones.
-            #[inline(always)]
-            #[allow(clippy::too_many_arguments)]
-            fn portable <$($tn: $tb),+> ($($arg: $ty),*) $(-> $ret)? $body
-
-            #[cfg(target_arch = "x86_64")]
-            #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw")]
-            #[inline(never)]
-            #[allow(clippy::too_many_arguments)]
-            fn avx512 <$($tn: $tb),+> ($($arg: $ty),*) $(-> $ret)? $body
-
-            #[cfg(target_arch = "x86_64")]
-            if $crate::simd::wide() {
-                // SAFETY: as in the arm above.
-                return unsafe { avx512::<$($tn),+>($($arg),*) };
-            }
-            portable::<$($tn),+>($($arg),*)
+        $crate::multiversion! { @copies [$($meta)*] $vis $name
+            [<$($tn: $tb),+>] [::<$($tn),+>]
+            ($($arg: $ty),*) [$(-> $ret)?] $body
         }
     };
 }

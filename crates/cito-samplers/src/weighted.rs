@@ -237,8 +237,8 @@ impl WeightedBlock {
             self.log_sum = f64::NEG_INFINITY;
             return;
         }
-        // A plain map (the loop vectoriser handles the exp), then the prefix sums that
-        // resampling uses, whose last entry is the block's total.
+        // The linear weights (a vectorised map, `kernels::linear_weights`), then the
+        // prefix sums that resampling uses, whose last entry is the block's total.
         linear_weights(&self.log_w, lmax, &mut self.w);
         let sum = inclusive_prefix(&self.w, &mut self.cum);
         self.log_sum = lmax + sum.ln();
